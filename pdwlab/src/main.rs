@@ -5,10 +5,15 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod robot_cmd;
 
 #[derive(Parser)]
-#[command(name = "pdwlab", version, about = "Experiment orchestration for PDW-guided humanoid locomotion")]
+#[command(
+    name = "pdwlab",
+    version,
+    about = "Experiment orchestration for PDW-guided humanoid locomotion"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -16,10 +21,37 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Measure speed.
+    Bench {
+        #[command(subcommand)]
+        command: BenchCommand,
+    },
     /// Robot descriptions: import a URDF, show a robot.
     Robot {
         #[command(subcommand)]
         command: RobotCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Physics steps per second of a robot standing under PD (the standing test's gains).
+    Sim {
+        /// Built-in robot name or description file.
+        #[arg(long, default_value = "g1_29dof")]
+        robot: String,
+        /// Number of environments.
+        #[arg(long, default_value_t = 1)]
+        envs: usize,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Wall-clock seconds to measure for.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -52,6 +84,15 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Command::Bench { command } => match command {
+            BenchCommand::Sim {
+                robot,
+                envs,
+                threads,
+                seconds,
+                json,
+            } => bench::sim(&robot, envs, threads, seconds, json),
+        },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
             RobotCommand::Show { robot } => robot_cmd::show(&robot),

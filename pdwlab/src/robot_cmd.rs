@@ -9,17 +9,22 @@ use sim::{Robot, RobotDescription};
 pub fn load_robot(name_or_file: &str) -> Result<Robot> {
     let path = Path::new(name_or_file);
     if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let desc = RobotDescription::from_toml_str(&text).with_context(|| format!("in {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let desc = RobotDescription::from_toml_str(&text)
+            .with_context(|| format!("in {}", path.display()))?;
         return Ok(Robot::full(desc));
     }
     Ok(Robot::by_name(name_or_file)?)
 }
 
 pub fn import(file: &Path, name: Option<String>, output: Option<PathBuf>) -> Result<()> {
-    let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
     let name = name.unwrap_or_else(|| {
-        file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "robot".into())
+        file.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "robot".into())
     });
     let (desc, report) = sim::urdf::import_urdf(&text, &name)?;
     for (child, parent) in &report.merged_links {
@@ -30,7 +35,9 @@ pub fn import(file: &Path, name: Option<String>, output: Option<PathBuf>) -> Res
     }
     let toml = desc.to_toml_string()?;
     match output {
-        Some(out) => std::fs::write(&out, toml).with_context(|| format!("writing {}", out.display()))?,
+        Some(out) => {
+            std::fs::write(&out, toml).with_context(|| format!("writing {}", out.display()))?
+        }
         None => print!("{toml}"),
     }
     eprintln!(
@@ -47,29 +54,52 @@ pub fn import(file: &Path, name: Option<String>, output: Option<PathBuf>) -> Res
 pub fn show(robot: &str) -> Result<()> {
     let robot = load_robot(robot)?;
     let d = &robot.description;
-    println!("robot {} (from {}), root {:?}", robot.name, d.name, robot.variant.root);
+    println!(
+        "robot {} (from {}), root {:?}",
+        robot.name, d.name, robot.variant.root
+    );
     println!("total mass {:.4} kg", d.total_mass());
     println!("links ({}):", d.links.len());
     for l in &d.links {
-        println!("  {:<28} {:>8.4} kg  com [{:+.4}, {:+.4}, {:+.4}]", l.name, l.mass, l.com[0], l.com[1], l.com[2]);
+        println!(
+            "  {:<28} {:>8.4} kg  com [{:+.4}, {:+.4}, {:+.4}]",
+            l.name, l.mass, l.com[0], l.com[1], l.com[2]
+        );
     }
     let lock = robot.lock_pose().to_owned();
     let pose = d.pose_angles(&lock)?;
-    println!("joints ({} actuated of {}):", robot.actuated_joints().len(), d.joints.len());
+    println!(
+        "joints ({} actuated of {}):",
+        robot.actuated_joints().len(),
+        d.joints.len()
+    );
     println!(
         "  {:<3} {:<28} {:>9} {:>9} {:>8} {:>7} {:>6} {:>5} {:>8}",
         "#", "name", "lower", "upper", "effort", "vel", "kp", "kd", "armature"
     );
     for (i, j) in d.joints.iter().enumerate() {
         let active = robot.variant.active_joints.contains(&j.name);
-        let state = if active { String::new() } else { format!("  locked at {:+.3} ({lock})", pose[i]) };
+        let state = if active {
+            String::new()
+        } else {
+            format!("  locked at {:+.3} ({lock})", pose[i])
+        };
         println!(
             "  {:<3} {:<28} {:>9.4} {:>9.4} {:>8.1} {:>7.1} {:>6.1} {:>5.1} {:>8.4}{state}",
             i, j.name, j.lower, j.upper, j.effort, j.velocity, j.kp, j.kd, j.armature
         );
     }
-    println!("colliders: {}, floor pairs: {}, self pairs: {}{}", d.colliders.len(), d.contacts.floor.len(),
-        d.contacts.self_pairs.len(), if robot.variant.self_collisions { "" } else { " (disabled in this variant)" });
+    println!(
+        "colliders: {}, floor pairs: {}, self pairs: {}{}",
+        d.colliders.len(),
+        d.contacts.floor.len(),
+        d.contacts.self_pairs.len(),
+        if robot.variant.self_collisions {
+            ""
+        } else {
+            " (disabled in this variant)"
+        }
+    );
     println!("feet: {}", d.feet.join(", "));
     Ok(())
 }

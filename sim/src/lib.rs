@@ -16,3 +16,12 @@ pub mod urdf;
 
 pub use error::SimError;
 pub use robot::{Robot, RobotDescription, RootMode};
+pub mod batch;
+pub mod env;
+pub mod model;
+pub mod sensor;
+
+pub use batch::Batch;
+pub use env::{Env, Randomization, SimConfig, tilted_gravity};
+pub use model::Model;
+pub use sensor::SensorFrame;

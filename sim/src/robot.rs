@@ -315,7 +315,10 @@ impl RobotDescription {
         let mut links = HashSet::new();
         for l in &self.links {
             if !links.insert(l.name.as_str()) {
-                return Err(SimError::invalid("link", format!("duplicate link `{}`", l.name)));
+                return Err(SimError::invalid(
+                    "link",
+                    format!("duplicate link `{}`", l.name),
+                ));
             }
             if !(l.mass.is_finite() && l.mass >= 0.0) {
                 return Err(SimError::invalid(
@@ -332,14 +335,20 @@ impl RobotDescription {
             }
         }
         if !links.contains(self.root.as_str()) {
-            return Err(SimError::invalid("root", format!("unknown link `{}`", self.root)));
+            return Err(SimError::invalid(
+                "root",
+                format!("unknown link `{}`", self.root),
+            ));
         }
         let mut children: HashMap<&str, &str> = HashMap::new();
         let mut joint_names = HashSet::new();
         for j in &self.joints {
             let field = |f: &str| format!("joint.{}.{f}", j.name);
             if !joint_names.insert(j.name.as_str()) {
-                return Err(SimError::invalid("joint", format!("duplicate joint `{}`", j.name)));
+                return Err(SimError::invalid(
+                    "joint",
+                    format!("duplicate joint `{}`", j.name),
+                ));
             }
             for (f, l) in [("parent", &j.parent), ("child", &j.child)] {
                 if !links.contains(l.as_str()) {
@@ -354,9 +363,12 @@ impl RobotDescription {
             }
             let n = crate::math::norm(j.axis);
             if (n - 1.0).abs() > 1e-6 {
-                return Err(SimError::invalid(field("axis"), format!("must be unit length, got |axis| = {n}")));
+                return Err(SimError::invalid(
+                    field("axis"),
+                    format!("must be unit length, got |axis| = {n}"),
+                ));
             }
-            if !(j.lower < j.upper) {
+            if j.lower.partial_cmp(&j.upper) != Some(std::cmp::Ordering::Less) {
                 return Err(SimError::invalid(field("lower"), "must be below `upper`"));
             }
             for (f, v) in [
@@ -367,7 +379,10 @@ impl RobotDescription {
                 ("kd", j.kd),
             ] {
                 if !(v.is_finite() && v >= 0.0) {
-                    return Err(SimError::invalid(field(f), format!("must be finite and >= 0, got {v}")));
+                    return Err(SimError::invalid(
+                        field(f),
+                        format!("must be finite and >= 0, got {v}"),
+                    ));
                 }
             }
         }
@@ -382,7 +397,9 @@ impl RobotDescription {
                         "is not connected to the root",
                     ));
                 };
-                cur = self.joints[self.joint_index(j).unwrap_or(0)].parent.as_str();
+                cur = self.joints[self.joint_index(j).unwrap_or(0)]
+                    .parent
+                    .as_str();
                 steps += 1;
                 if steps > self.links.len() {
                     return Err(SimError::invalid("joint", "the joints form a cycle"));
@@ -392,7 +409,10 @@ impl RobotDescription {
         let mut colliders = HashSet::new();
         for c in &self.colliders {
             if !colliders.insert(c.name.as_str()) {
-                return Err(SimError::invalid("collider", format!("duplicate collider `{}`", c.name)));
+                return Err(SimError::invalid(
+                    "collider",
+                    format!("duplicate collider `{}`", c.name),
+                ));
             }
             if !links.contains(c.link.as_str()) {
                 return Err(SimError::invalid(
@@ -401,9 +421,17 @@ impl RobotDescription {
                 ));
             }
         }
-        for name in self.contacts.floor.iter().chain(self.contacts.self_pairs.iter().flatten()) {
+        for name in self
+            .contacts
+            .floor
+            .iter()
+            .chain(self.contacts.self_pairs.iter().flatten())
+        {
             if !colliders.contains(name.as_str()) {
-                return Err(SimError::invalid("contacts", format!("unknown collider `{name}`")));
+                return Err(SimError::invalid(
+                    "contacts",
+                    format!("unknown collider `{name}`"),
+                ));
             }
         }
         for f in &self.feet {
@@ -414,12 +442,18 @@ impl RobotDescription {
         for (name, p) in &self.poses {
             for j in p.joints.keys() {
                 if !joint_names.contains(j.as_str()) {
-                    return Err(SimError::invalid(format!("pose.{name}.joints"), format!("unknown joint `{j}`")));
+                    return Err(SimError::invalid(
+                        format!("pose.{name}.joints"),
+                        format!("unknown joint `{j}`"),
+                    ));
                 }
             }
         }
         if !self.poses.contains_key(&self.default_pose) {
-            return Err(SimError::invalid("default_pose", format!("no pose named `{}`", self.default_pose)));
+            return Err(SimError::invalid(
+                "default_pose",
+                format!("no pose named `{}`", self.default_pose),
+            ));
         }
         for (name, v) in &self.variants {
             for j in &v.active_joints {
@@ -433,7 +467,10 @@ impl RobotDescription {
             if let Some(p) = &v.lock_pose
                 && !self.poses.contains_key(p)
             {
-                return Err(SimError::invalid(format!("variant.{name}.lock_pose"), format!("no pose named `{p}`")));
+                return Err(SimError::invalid(
+                    format!("variant.{name}.lock_pose"),
+                    format!("no pose named `{p}`"),
+                ));
             }
         }
         Ok(())
@@ -461,7 +498,10 @@ impl Robot {
         Robot::variant_of(desc, name).map_err(|_| {
             SimError::invalid(
                 "robot",
-                format!("unknown robot `{name}` (built in: {})", BUILTIN_ROBOTS.join(", ")),
+                format!(
+                    "unknown robot `{name}` (built in: {})",
+                    BUILTIN_ROBOTS.join(", ")
+                ),
             )
         })
     }
@@ -484,11 +524,10 @@ impl Robot {
 
     /// A named variant of a description.
     pub fn variant_of(description: RobotDescription, variant: &str) -> Result<Robot, SimError> {
-        let v = description
-            .variants
-            .get(variant)
-            .cloned()
-            .ok_or_else(|| SimError::invalid("variant", format!("no variant named `{variant}`")))?;
+        let v =
+            description.variants.get(variant).cloned().ok_or_else(|| {
+                SimError::invalid("variant", format!("no variant named `{variant}`"))
+            })?;
         Ok(Robot {
             name: variant.to_owned(),
             description,

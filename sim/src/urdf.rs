@@ -47,14 +47,21 @@ fn attr_f64(node: roxmltree::Node, name: &str, what: &str) -> Result<f64, SimErr
         .map_err(|_| SimError::Urdf(format!("{what}: attribute `{name}` is not a number: `{v}`")))
 }
 
-fn attr_v3(node: Option<roxmltree::Node>, name: &str, what: &str, default: V3) -> Result<V3, SimError> {
+fn attr_v3(
+    node: Option<roxmltree::Node>,
+    name: &str,
+    what: &str,
+    default: V3,
+) -> Result<V3, SimError> {
     let Some(v) = node.and_then(|n| n.attribute(name)) else {
         return Ok(default);
     };
     let parts: Result<Vec<f64>, _> = v.split_whitespace().map(str::parse).collect();
     match parts {
         Ok(p) if p.len() == 3 => Ok([p[0], p[1], p[2]]),
-        _ => Err(SimError::Urdf(format!("{what}: `{name}` must be three numbers, got `{v}`"))),
+        _ => Err(SimError::Urdf(format!(
+            "{what}: `{name}` must be three numbers, got `{v}`"
+        ))),
     }
 }
 
@@ -95,8 +102,19 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
                     .transpose()?
                     .unwrap_or(0.0);
                 let t = child(i, "inertia");
-                let get = |k: &str| t.map(|t| attr_f64(t, k, &what)).transpose().map(|v| v.unwrap_or(0.0));
-                let (xx, yy, zz, xy, xz, yz) = (get("ixx")?, get("iyy")?, get("izz")?, get("ixy")?, get("ixz")?, get("iyz")?);
+                let get = |k: &str| {
+                    t.map(|t| attr_f64(t, k, &what))
+                        .transpose()
+                        .map(|v| v.unwrap_or(0.0))
+                };
+                let (xx, yy, zz, xy, xz, yz) = (
+                    get("ixx")?,
+                    get("iyy")?,
+                    get("izz")?,
+                    get("ixy")?,
+                    get("ixz")?,
+                    get("iyz")?,
+                );
                 Inertial {
                     mass,
                     com: [0.0; 3],
@@ -110,7 +128,9 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
             let frame = origin_of(c, &what)?;
             let geom = child(c, "geometry").and_then(|g| g.children().find(|n| n.is_element()));
             let Some(geom) = geom else {
-                report.skipped_collisions.push((lname.clone(), "collision without geometry".into()));
+                report
+                    .skipped_collisions
+                    .push((lname.clone(), "collision without geometry".into()));
                 continue;
             };
             let shape = match geom.tag_name().name() {
@@ -128,7 +148,10 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
                 }
                 "capsule" => {
                     // Not standard URDF, but common: a capsule along local z.
-                    let (r, len) = (attr_f64(geom, "radius", &what)?, attr_f64(geom, "length", &what)?);
+                    let (r, len) = (
+                        attr_f64(geom, "radius", &what)?,
+                        attr_f64(geom, "length", &what)?,
+                    );
                     Shape::Capsule {
                         from: [0.0, 0.0, -len / 2.0],
                         to: [0.0, 0.0, len / 2.0],
@@ -137,11 +160,15 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
                 }
                 "mesh" => {
                     let file = geom.attribute("filename").unwrap_or("?");
-                    report.skipped_collisions.push((lname.clone(), format!("mesh {file}")));
+                    report
+                        .skipped_collisions
+                        .push((lname.clone(), format!("mesh {file}")));
                     continue;
                 }
                 other => {
-                    report.skipped_collisions.push((lname.clone(), format!("{other} (no primitive for it)")));
+                    report
+                        .skipped_collisions
+                        .push((lname.clone(), format!("{other} (no primitive for it)")));
                     continue;
                 }
             };
@@ -195,7 +222,10 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
     for j in &joints {
         for l in [&j.parent, &j.child] {
             if !links.contains_key(l) {
-                return Err(SimError::Urdf(format!("joint `{}`: unknown link `{l}`", j.name)));
+                return Err(SimError::Urdf(format!(
+                    "joint `{}`: unknown link `{l}`",
+                    j.name
+                )));
             }
         }
         if !matches!(j.kind.as_str(), "revolute" | "continuous" | "fixed") {
@@ -208,7 +238,8 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
 
     // Fold fixed joints: each link maps to (the link it merges into, the
     // transform from it into that link's frame).
-    let parent_joint: HashMap<&str, &UrdfJoint> = joints.iter().map(|j| (j.child.as_str(), j)).collect();
+    let parent_joint: HashMap<&str, &UrdfJoint> =
+        joints.iter().map(|j| (j.child.as_str(), j)).collect();
     let resolve = |link: &str| -> (String, Transform) {
         let mut cur = link.to_owned();
         let mut t = Transform::IDENTITY;
@@ -218,19 +249,22 @@ pub fn import_urdf(text: &str, name: &str) -> Result<(RobotDescription, ImportRe
         }
         (cur, t)
     };
-    let roots: Vec<&String> = order.iter().filter(|l| !parent_joint.contains_key(l.as_str())).collect();
+    let roots: Vec<&String> = order
+        .iter()
+        .filter(|l| !parent_joint.contains_key(l.as_str()))
+        .collect();
     let [root] = roots.as_slice() else {
-        return Err(SimError::Urdf(format!("expected one root link, found {roots:?}")));
+        return Err(SimError::Urdf(format!(
+            "expected one root link, found {roots:?}"
+        )));
     };
 
     let mut merged: BTreeMap<String, (Inertial, Vec<Shape>)> = BTreeMap::new();
     for lname in &order {
         let (target, t) = resolve(lname);
         let l = &links[lname];
-        if &target != lname {
-            if l.inertial.mass > 0.0 || !l.shapes.is_empty() {
-                report.merged_links.push((lname.clone(), target.clone()));
-            }
+        if &target != lname && (l.inertial.mass > 0.0 || !l.shapes.is_empty()) {
+            report.merged_links.push((lname.clone(), target.clone()));
         }
         let entry = merged.entry(target).or_insert((Inertial::ZERO, Vec::new()));
         entry.0 = entry.0.combined(&l.inertial.transformed(&t));
@@ -333,13 +367,19 @@ mod tests {
         let base = &d.links[0];
         // com of 2 kg at z=0.1 and 1 kg at z=1.0
         assert!((base.com[2] - (0.2 + 1.0) / 3.0).abs() < 1e-12);
-        assert_eq!(report.skipped_collisions, vec![("base".into(), "mesh base.stl".into())]);
+        assert_eq!(
+            report.skipped_collisions,
+            vec![("base".into(), "mesh base.stl".into())]
+        );
         assert_eq!(report.merged_links, vec![("cap".into(), "base".into())]);
         let elbow = &d.joints[0];
         assert_eq!(elbow.parent, "base");
         assert_eq!(elbow.xyz, [0.5, 0.0, 1.0]);
         assert_eq!(elbow.axis, [0.0, 1.0, 0.0]);
-        assert_eq!((elbow.lower, elbow.upper, elbow.effort, elbow.velocity), (-1.0, 1.0, 10.0, 3.0));
+        assert_eq!(
+            (elbow.lower, elbow.upper, elbow.effort, elbow.velocity),
+            (-1.0, 1.0, 10.0, 3.0)
+        );
         assert_eq!(d.colliders.len(), 1);
     }
 
