@@ -552,10 +552,9 @@ impl Env {
         self.gravity = Vector::new(0.0, 0.0, -G);
         self.time = 0.0;
         self.next_push = self.randomization.push_interval;
-        // Forget contacts of the previous episode.
-        self.world.narrow_phase = NarrowPhase::new();
-        self.world.broad_phase = DefaultBroadPhase::default();
-        self.world.islands = IslandManager::new();
+        // Contacts of the previous episode are not carried over: the bodies
+        // moved far beyond the recycling bound, so the next step recomputes
+        // every pair.
         self.read_sensors(true);
     }
 
