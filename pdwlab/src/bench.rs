@@ -24,7 +24,17 @@ struct SimBench {
 
 /// Runs `robot` standing under PD for `seconds` of wall time and reports the
 /// median physics-step rate over windows of it.
-pub fn sim(robot: &str, envs: usize, threads: usize, seconds: f64, json: bool) -> Result<()> {
+///
+/// With `control_steps`, runs exactly that many control steps in a single
+/// window instead (fixed work, for instruction-counting profilers).
+pub fn sim(
+    robot: &str,
+    envs: usize,
+    threads: usize,
+    seconds: f64,
+    control_steps: Option<usize>,
+    json: bool,
+) -> Result<()> {
     if seconds.is_nan() || seconds <= 0.0 {
         bail!("--seconds must be positive, got {seconds}");
     }
@@ -47,17 +57,20 @@ pub fn sim(robot: &str, envs: usize, threads: usize, seconds: f64, json: bool) -
     for _ in 0..10 {
         batch.step(&targets)?;
     }
-    let windows = 5usize;
+    let windows = if control_steps.is_some() { 1 } else { 5usize };
     let window = seconds / windows as f64;
     let mut rates = Vec::with_capacity(windows);
     for _ in 0..windows {
         let start = Instant::now();
-        let mut control_steps = 0usize;
-        while start.elapsed().as_secs_f64() < window {
+        let mut done = 0usize;
+        while match control_steps {
+            Some(n) => done < n,
+            None => start.elapsed().as_secs_f64() < window,
+        } {
             batch.step(&targets)?;
-            control_steps += 1;
+            done += 1;
         }
-        let physics = (control_steps * decimation * envs) as f64;
+        let physics = (done * decimation * envs) as f64;
         rates.push(physics / start.elapsed().as_secs_f64());
     }
     rates.sort_by(f64::total_cmp);

@@ -49,6 +49,10 @@ enum BenchCommand {
         /// Wall-clock seconds to measure for.
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
+        /// Run exactly this many control steps instead of timing windows
+        /// (fixed work, for instruction-counting profilers such as callgrind).
+        #[arg(long)]
+        control_steps: Option<usize>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -90,8 +94,9 @@ fn main() -> Result<()> {
                 envs,
                 threads,
                 seconds,
+                control_steps,
                 json,
-            } => bench::sim(&robot, envs, threads, seconds, json),
+            } => bench::sim(&robot, envs, threads, seconds, control_steps, json),
         },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
