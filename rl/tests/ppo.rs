@@ -1,0 +1,188 @@
+//! PPO tests that can fail: gradients, exact resume, determinism, learning.
+
+use candle_core::{DType, Tensor};
+use rl::pendulum::Pendulum;
+use rl::{Arch, PpoConfig, Trainer, VecEnv};
+
+fn tiny(arch: Arch) -> PpoConfig {
+    PpoConfig {
+        steps_per_env: 6,
+        minibatches: 2,
+        epochs: 2,
+        ..PpoConfig::paper(arch)
+    }
+}
+
+fn archs() -> [Arch; 2] {
+    [
+        Arch::Mlp { hidden: vec![5, 4] },
+        Arch::Lstm {
+            hidden: 3,
+            head: vec![4],
+        },
+    ]
+}
+
+fn set_entry(var: &candle_core::Var, i: usize, value: f64) {
+    let t = var.as_tensor();
+    let mut v = t.flatten_all().unwrap().to_vec1::<f64>().unwrap();
+    v[i] = value;
+    var.set(&Tensor::from_vec(v, t.shape(), t.device()).unwrap())
+        .unwrap();
+}
+
+#[test]
+fn ppo_loss_gradient_matches_finite_differences() {
+    for arch in archs() {
+        let mut env = Pendulum::new(4, 3, false);
+        let mut trainer = Trainer::new(tiny(arch.clone()), &env, 5, DType::F64).unwrap();
+        // One real update first, so the ratio is no longer exactly 1.
+        trainer.update(&mut env).unwrap();
+        let rollout = trainer.collect(&mut env).unwrap();
+        let mb = trainer.minibatches(&rollout).unwrap().remove(0);
+        let loss = trainer.loss(&mb).unwrap();
+        let grads = loss.total.backward().unwrap();
+        let params = trainer.params().to_vec();
+        let mut checked = 0;
+        for p in &params {
+            let g = grads
+                .get(p.var.as_tensor())
+                .expect("every parameter gets a gradient");
+            let g = g.flatten_all().unwrap().to_vec1::<f64>().unwrap();
+            let base = p
+                .var
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f64>()
+                .unwrap();
+            for i in (0..base.len()).step_by((base.len() / 4).max(1)) {
+                let h = 1e-6;
+                set_entry(&p.var, i, base[i] + h);
+                let up = trainer.loss(&mb).unwrap().total.to_scalar::<f64>().unwrap();
+                set_entry(&p.var, i, base[i] - h);
+                let down = trainer.loss(&mb).unwrap().total.to_scalar::<f64>().unwrap();
+                set_entry(&p.var, i, base[i]);
+                let fd = (up - down) / (2.0 * h);
+                assert!(
+                    (fd - g[i]).abs() <= 1e-6 + 1e-4 * g[i].abs(),
+                    "{arch:?} {}[{i}]: autograd {} vs finite difference {fd}",
+                    p.name,
+                    g[i]
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "checked only {checked} entries");
+    }
+}
+
+fn weights(t: &Trainer) -> Vec<Vec<f32>> {
+    t.params()
+        .iter()
+        .map(|p| {
+            p.var
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn resumed_training_equals_uninterrupted_training() {
+    let dir = std::env::temp_dir().join(format!("rl-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for arch in archs() {
+        let config = PpoConfig {
+            normalize_obs: true,
+            ..tiny(arch.clone())
+        };
+        let (k, m) = (3, 2);
+        let mut env = Pendulum::new(6, 1, true);
+        let mut straight = Trainer::new(config.clone(), &env, 9, DType::F32).unwrap();
+        for _ in 0..k + m {
+            straight.update(&mut env).unwrap();
+        }
+
+        let mut env = Pendulum::new(6, 1, true);
+        let mut first = Trainer::new(config.clone(), &env, 9, DType::F32).unwrap();
+        for _ in 0..k {
+            first.update(&mut env).unwrap();
+        }
+        let path = dir.join("ckpt.safetensors");
+        first.save(&path, &env.to_bytes()).unwrap();
+        drop(first);
+
+        let fresh_env = Pendulum::new(6, 77, true); // wrong state: the blob must restore it
+        let (mut resumed, blob) = Trainer::load(&path, &fresh_env).unwrap();
+        let mut env = Pendulum::from_bytes(&blob).unwrap();
+        assert_eq!(resumed.updates(), k as u64);
+        for _ in 0..m {
+            resumed.update(&mut env).unwrap();
+        }
+        assert_eq!(
+            weights(&resumed),
+            weights(&straight),
+            "{arch:?}: resumed weights differ"
+        );
+        assert_eq!(resumed.learning_rate(), straight.learning_rate());
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn same_seed_same_training_different_seed_differs() {
+    let run = |seed: u64| {
+        let mut env = Pendulum::new(4, 2, true);
+        let mut t =
+            Trainer::new(tiny(Arch::Mlp { hidden: vec![8] }), &env, seed, DType::F32).unwrap();
+        for _ in 0..3 {
+            t.update(&mut env).unwrap();
+        }
+        weights(&t)
+    };
+    assert_eq!(run(1), run(1));
+    assert_ne!(run(1), run(2));
+}
+
+#[test]
+fn bad_settings_name_the_field() {
+    let env = Pendulum::new(2, 0, true);
+    let config = PpoConfig {
+        minibatches: 0,
+        ..tiny(Arch::Mlp { hidden: vec![4] })
+    };
+    let err = Trainer::new(config, &env, 0, DType::F32)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("minibatches"), "{err}");
+    let config = PpoConfig {
+        minibatches: 3,
+        ..tiny(Arch::Lstm {
+            hidden: 4,
+            head: vec![],
+        })
+    };
+    let err = Trainer::new(config, &env, 0, DType::F32)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("minibatches") && err.contains("environments"),
+        "{err}"
+    );
+    let config = PpoConfig {
+        gamma: 1.5,
+        ..tiny(Arch::Mlp { hidden: vec![4] })
+    };
+    let err = Trainer::new(config, &env, 0, DType::F32)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("gamma"), "{err}");
+    assert_eq!(env.num_envs(), 2);
+}
