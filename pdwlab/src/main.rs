@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod bench_rl;
 mod robot_cmd;
 
 #[derive(Parser)]
@@ -57,6 +58,56 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Learning check: PPO on Pendulum-v1 or its no-velocity variant.
+    Learn {
+        /// pendulum or pendulum-novel.
+        task: String,
+        /// mlp or lstm.
+        #[arg(long, default_value = "mlp")]
+        policy: String,
+        /// Environment steps to train for.
+        #[arg(long, default_value_t = 500_000)]
+        steps: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Only the JSON result line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// PPO update time (5 epochs × 4 minibatches) on synthetic data at the paper's shapes.
+    Ppo {
+        /// mlp ([512, 256, 128]) or lstm (LSTM 256 + [256, 128]).
+        #[arg(long, default_value = "mlp")]
+        policy: String,
+        /// Environments.
+        #[arg(long, default_value_t = 1024)]
+        envs: usize,
+        /// Steps per environment per update.
+        #[arg(long, default_value_t = 24)]
+        steps: usize,
+        /// Actor observation size.
+        #[arg(long, default_value_t = 480)]
+        obs: usize,
+        /// Critic observation size.
+        #[arg(long, default_value_t = 495)]
+        critic_obs: usize,
+        /// Action size.
+        #[arg(long, default_value_t = 29)]
+        actions: usize,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Updates to time (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -79,6 +130,18 @@ enum RobotCommand {
     },
 }
 
+/// Runs `f` on a rayon pool of `threads` threads (candle's matrix products
+/// and the simulator batch both use rayon), so the thread count is explicit.
+fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -> Result<R> {
+    if threads == 0 {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?
+        .install(f)
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -97,6 +160,31 @@ fn main() -> Result<()> {
                 control_steps,
                 json,
             } => bench::sim(&robot, envs, threads, seconds, control_steps, json),
+            BenchCommand::Learn {
+                task,
+                policy,
+                steps,
+                seed,
+                threads,
+                json,
+            } => with_threads(threads, || {
+                bench_rl::learn(&task, &policy, steps, seed, json)
+            }),
+            BenchCommand::Ppo {
+                policy,
+                envs,
+                steps,
+                obs,
+                critic_obs,
+                actions,
+                threads,
+                repeats,
+                json,
+            } => with_threads(threads, || {
+                bench_rl::ppo(
+                    &policy, envs, steps, obs, critic_obs, actions, repeats, json,
+                )
+            }),
         },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),

@@ -64,7 +64,9 @@ impl Adam {
             let Some(g) = grads.get(p.var.as_tensor()) else {
                 continue;
             };
-            let g = g.affine(scale, 0.0)?;
+            // Gradients, moments and the new weights are plain values: detach
+            // them, or every step would chain onto the previous step's graph.
+            let g = g.detach().affine(scale, 0.0)?;
             let m = self.m[i]
                 .affine(BETA1, 0.0)?
                 .add(&g.affine(1.0 - BETA1, 0.0)?)?;
@@ -75,9 +77,10 @@ impl Adam {
                 .affine(1.0 / bc1, 0.0)?
                 .div(&v.affine(1.0 / bc2, 0.0)?.sqrt()?.affine(1.0, EPS)?)?
                 .affine(self.lr, 0.0)?;
-            p.var.set(&p.var.as_tensor().sub(&update)?)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            p.var
+                .set(&p.var.as_tensor().detach().sub(&update)?.detach())?;
+            self.m[i] = m.detach();
+            self.v[i] = v.detach();
         }
         Ok(())
     }

@@ -24,6 +24,9 @@ pub mod normalizer;
 pub mod pendulum;
 pub mod ppo;
 
+// Linked only to turn on gemm's AVX-512 kernels (feature `x86-v4`) for candle.
+use gemm as _;
+
 pub use env::{StepOutput, VecEnv};
 pub use error::{Result, RlError};
 pub use nets::Arch;

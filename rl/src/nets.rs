@@ -172,12 +172,20 @@ impl Lstm {
         })
     }
 
+    /// x W_ih + b: the input part of the gates, for one step or (rows
+    /// stacked) a whole sequence in one matrix product.
+    fn input_gates(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(x.matmul(self.w_ih.as_tensor())?
+            .broadcast_add(self.b.as_tensor())?)
+    }
+
     /// One step: gates i, f, g, o as PyTorch orders them.
     fn step(&self, x: &Tensor, s: &LstmState) -> Result<LstmState> {
-        let gates = x
-            .matmul(self.w_ih.as_tensor())?
-            .add(&s.h.matmul(self.w_hh.as_tensor())?)?
-            .broadcast_add(self.b.as_tensor())?;
+        self.step_from_input_gates(&self.input_gates(x)?, s)
+    }
+
+    fn step_from_input_gates(&self, xg: &Tensor, s: &LstmState) -> Result<LstmState> {
+        let gates = xg.add(&s.h.matmul(self.w_hh.as_tensor())?)?;
         let hs = self.hidden;
         let i = candle_nn::ops::sigmoid(&gates.narrow(1, 0, hs)?)?;
         let f = candle_nn::ops::sigmoid(&gates.narrow(1, hs, hs)?)?;
@@ -283,12 +291,17 @@ impl Net {
             let (t, b, d) = x.dims3()?;
             return self.head(x.reshape((t * b, d))?);
         };
-        let steps = x.dim(0)?;
+        let (steps, b, d) = x.dims3()?;
+        // The input projection of every step in one product; only the
+        // recurrent part runs step by step.
+        let xg = l
+            .input_gates(&x.reshape((steps * b, d))?)?
+            .reshape((steps, b, 4 * l.hidden))?;
         let mut s = state.clone();
         let mut hs = Vec::with_capacity(steps);
         for t in 0..steps {
             s = s.masked(&keep.get(t)?)?;
-            s = l.step(&x.get(t)?, &s)?;
+            s = l.step_from_input_gates(&xg.get(t)?, &s)?;
             hs.push(s.h.clone());
         }
         self.head(Tensor::cat(&hs, 0)?)

@@ -153,6 +153,43 @@ impl VecEnv for Pendulum {
     }
 }
 
+/// Environments of the Pendulum learning checks.
+pub const PENDULUM_ENVS: usize = 16;
+
+/// The PPO settings of the Pendulum learning checks, rl-baselines3-zoo's
+/// for Pendulum-v1 where they apply (γ 0.9, λ 0.95, 10 epochs, lr 1e-3,
+/// clip 0.2, no entropy bonus, gradient norm 0.5), 16 envs × 128 steps per
+/// update, rsl_rl's KL-adaptive learning rate (target 0.01). MLP [64, 64]
+/// in 8 minibatches; LSTM(64) + [64] in 4 minibatches of whole trajectories.
+pub fn ppo_config(recurrent: bool) -> crate::PpoConfig {
+    let (arch, minibatches) = if recurrent {
+        (
+            crate::Arch::Lstm {
+                hidden: 64,
+                head: vec![64],
+            },
+            4,
+        )
+    } else {
+        (
+            crate::Arch::Mlp {
+                hidden: vec![64, 64],
+            },
+            8,
+        )
+    };
+    crate::PpoConfig {
+        steps_per_env: 128,
+        epochs: 10,
+        minibatches,
+        gamma: 0.9,
+        lambda: 0.95,
+        entropy_coef: 0.0,
+        max_grad_norm: 0.5,
+        ..crate::PpoConfig::paper(arch)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -186,3 +186,25 @@ fn bad_settings_name_the_field() {
     assert!(err.contains("gamma"), "{err}");
     assert_eq!(env.num_envs(), 2);
 }
+
+#[test]
+fn ppo_learns_pendulum() {
+    // 40 updates of 16 envs × 128 steps (82k steps, seconds): the return of
+    // the last finished episodes must clearly beat the first ones' (≈ −1200
+    // for the initial random policy).
+    let mut env = Pendulum::new(rl::pendulum::PENDULUM_ENVS, 3, true);
+    let mut trainer = Trainer::new(rl::pendulum::ppo_config(false), &env, 3, DType::F32).unwrap();
+    let mut first = None;
+    for _ in 0..40 {
+        let s = trainer.update(&mut env).unwrap();
+        if first.is_none() {
+            first = s.mean_episode_return;
+        }
+    }
+    let first = first.expect("episodes end every 200 steps");
+    let last = trainer.mean_episode_return().unwrap();
+    assert!(
+        last > first + 300.0 && last > -800.0,
+        "return went from {first:.0} to {last:.0}"
+    );
+}
