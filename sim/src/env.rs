@@ -168,8 +168,28 @@ pub struct Env {
     gravity: Vector,
     time: f32,
     next_push: f32,
-    q_before: Vec<f32>,
+    /// Scratch buffers of the physics step (no allocation per step).
+    scratch: Scratch,
     frame: SensorFrame,
+}
+
+/// Per-joint buffers reused by every physics step.
+struct Scratch {
+    q: Vec<f32>,
+    q_after: Vec<f32>,
+    tau_p: Vec<f32>,
+    damped: Vec<bool>,
+}
+
+impl Scratch {
+    fn new(n: usize) -> Self {
+        Scratch {
+            q: vec![0.0; n],
+            q_after: vec![0.0; n],
+            tau_p: vec![0.0; n],
+            damped: vec![false; n],
+        }
+    }
 }
 
 fn v3(a: V3) -> Vector {
@@ -430,7 +450,7 @@ impl Env {
             gravity: Vector::new(0.0, 0.0, -G),
             time: 0.0,
             next_push: 0.0,
-            q_before: vec![0.0; n],
+            scratch: Scratch::new(n),
         };
         env.reset();
         Ok(env)
@@ -532,14 +552,14 @@ impl Env {
             free || self.model.root == RootMode::Fixed,
         );
         mb.update_rigid_bodies(&mut self.world.bodies, true);
-        let mut vel = mb.generalized_velocity_mut();
-        vel.fill(0.0);
+        // Root at rest, joints at their sampled velocities.
         let ids: Vec<usize> = self
             .actuators
             .iter()
             .filter_map(|a| mb.link(a.link_id).map(|l| l.assembly_id()))
             .collect();
         let mut vel = mb.generalized_velocity_mut();
+        vel.fill(0.0);
         for (i, v) in ids.iter().zip(&joint_vel) {
             vel[*i] = *v;
         }
@@ -644,9 +664,8 @@ impl Env {
     }
 
     fn physics_step(&mut self, targets: &[f32], dt: f32) {
-        let mut q = std::mem::take(&mut self.q_before);
-        self.joint_positions(&mut q);
-        let n = q.len();
+        let mut sc = std::mem::replace(&mut self.scratch, Scratch::new(0));
+        self.joint_positions(&mut sc.q);
         // PD with the damping term taken implicitly (backward Euler, as
         // PhysX's and MuJoCo's implicit drives do): τ = Kp (q* − q) − Kd q̇⁺,
         // with q̇⁺ the velocity at the end of the step, which is what keeps
@@ -654,8 +673,7 @@ impl Env {
         // explicit estimate saturates, the joint gets exactly ±effort and no
         // damping. Either way the torque reported below is the torque the
         // solver applied, recovered from q̇⁺ after the step.
-        let mut tau_p = vec![0.0f32; n];
-        let mut damped = vec![false; n];
+        let (q, tau_p, damped) = (&sc.q, &mut sc.tau_p, &mut sc.damped);
         let mb = self.world.multibody_joints.get_multibody_mut(self.mb);
         if let Some(mb) = mb {
             for (i, a) in self.actuators.iter().enumerate() {
@@ -665,9 +683,9 @@ impl Env {
                 let qd = mb.generalized_velocity()[idx];
                 let p = a.kp * (targets[i] - q[i]);
                 let estimate = p - a.kd * qd;
-                if estimate.abs() <= a.effort {
+                damped[i] = estimate.abs() <= a.effort;
+                if damped[i] {
                     tau_p[i] = p;
-                    damped[i] = true;
                     mb.damping_mut()[idx] = a.kd;
                 } else {
                     tau_p[i] = estimate.clamp(-a.effort, a.effort);
@@ -700,8 +718,8 @@ impl Env {
         self.world.step();
         // The torque the step applied, and the work it did: τ Δq = τ q̇̄ Δt,
         // split per joint so W⁺ + W⁻ = Σ |τ q̇̄| Δt exactly.
-        let mut q_after = vec![0.0; n];
-        self.joint_positions(&mut q_after);
+        self.joint_positions(&mut sc.q_after);
+        let (q, q_after, tau_p, damped) = (&sc.q, &sc.q_after, &sc.tau_p, &sc.damped);
         let mb = &self.world.multibody_joints[self.mb];
         for (i, a) in self.actuators.iter().enumerate() {
             let tau = if damped[i] {
@@ -721,7 +739,7 @@ impl Env {
                 self.frame.work_neg[i] -= w;
             }
         }
-        self.q_before = q;
+        self.scratch = sc;
         self.accumulate_contacts(dt);
     }
 
