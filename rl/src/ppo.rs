@@ -397,10 +397,19 @@ impl Trainer {
                 r.log_probs.push(lp);
             }
             let out = env.step(&actions)?;
-            if out.rewards.len() != n || out.obs.len() != n * od || out.critic_obs.len() != n * cd {
-                return Err(RlError::Env(
-                    "step returned batches of the wrong size".into(),
-                ));
+            for (what, got, want) in [
+                ("rewards", out.rewards.len(), n),
+                ("obs", out.obs.len(), n * od),
+                ("critic_obs", out.critic_obs.len(), n * cd),
+                ("terminated", out.terminated.len(), n),
+                ("truncated", out.truncated.len(), n),
+                ("episode_returns", out.episode_returns.len(), n),
+            ] {
+                if got != want {
+                    return Err(RlError::Env(format!(
+                        "step returned {got} {what} values, expected {want}"
+                    )));
+                }
             }
             if out.rewards.iter().chain(&out.obs).any(|x| !x.is_finite()) {
                 return Err(RlError::NonFinite {
