@@ -18,6 +18,7 @@ pub mod adam;
 pub mod checkpoint;
 pub mod env;
 pub mod error;
+pub mod fused;
 pub mod history;
 pub mod nets;
 pub mod normalizer;

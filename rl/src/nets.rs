@@ -258,7 +258,7 @@ impl Net {
         for (i, l) in self.layers.iter().enumerate() {
             x = l.forward(&x)?;
             if i != last {
-                x = x.elu(1.0)?;
+                x = crate::fused::elu(&x, 1.0)?;
             }
         }
         Ok(x)
