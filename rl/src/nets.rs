@@ -95,11 +95,6 @@ impl Linear {
             b: uniform(rng, &[out], bound, dtype, dev)?,
         })
     }
-
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(x.matmul(self.w.as_tensor())?
-            .broadcast_add(self.b.as_tensor())?)
-    }
 }
 
 /// The recurrent state of an LSTM: (h, c), each [batch, hidden].
@@ -256,10 +251,9 @@ impl Net {
     fn head(&self, mut x: Tensor) -> Result<Tensor> {
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
-            x = l.forward(&x)?;
-            if i != last {
-                x = crate::fused::elu(&x, 1.0)?;
-            }
+            // x W, then bias and ELU (none after the last layer) fused.
+            let alpha = (i != last).then_some(1.0);
+            x = crate::fused::bias_act(&x.matmul(l.w.as_tensor())?, l.b.as_tensor(), alpha)?;
         }
         Ok(x)
     }
