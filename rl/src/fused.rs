@@ -77,12 +77,10 @@ mod num_like {
         + std::ops::Add<Output = Self>
         + std::ops::Mul<Output = Self>
         + std::ops::Sub<Output = Self>
-        + std::ops::Div<Output = Self>
     {
         const ZERO: Self;
         const ONE: Self;
         fn exp(self) -> Self;
-        fn tanh(self) -> Self;
         fn from_f64(x: f64) -> Self;
     }
     impl Float for f32 {
@@ -90,9 +88,6 @@ mod num_like {
         const ONE: Self = 1.0;
         fn exp(self) -> Self {
             f32::exp(self)
-        }
-        fn tanh(self) -> Self {
-            f32::tanh(self)
         }
         fn from_f64(x: f64) -> Self {
             x as f32
@@ -103,9 +98,6 @@ mod num_like {
         const ONE: Self = 1.0;
         fn exp(self) -> Self {
             f64::exp(self)
-        }
-        fn tanh(self) -> Self {
-            f64::tanh(self)
         }
         fn from_f64(x: f64) -> Self {
             x
@@ -192,210 +184,10 @@ pub fn bias_act(z: &Tensor, b: &Tensor, alpha: Option<f64>) -> Result<Tensor> {
         .apply_op2(&b.contiguous()?, BiasAct(alpha))?)
 }
 
-/// One LSTM cell update from the pre-activation gates [B, 4H] (order i, f,
-/// g, o) and the previous cell state [B, H]; the output is [h | c], [B, 2H].
-/// Forward and backward are one pass each (the activations are recomputed
-/// from the gates in the backward instead of being kept as ~15 temporaries).
-struct LstmCell;
-
-fn sigmoid<T: num_like::Float>(x: T) -> T {
-    T::ONE / (T::ONE + (T::ZERO - x).exp())
-}
-
-fn tanh<T: num_like::Float>(x: T) -> T {
-    x.tanh()
-}
-
-fn lstm_fwd<T: num_like::Float>(gates: &[T], c_prev: &[T], h: usize) -> Vec<T> {
-    let rows = c_prev.len() / h;
-    let mut out = Vec::with_capacity(rows * 2 * h);
-    let mut cs = vec![T::ZERO; h];
-    for r in 0..rows {
-        let g = &gates[r * 4 * h..(r + 1) * 4 * h];
-        let cp = &c_prev[r * h..(r + 1) * h];
-        for k in 0..h {
-            let (i, f, gg, o) = (
-                sigmoid(g[k]),
-                sigmoid(g[h + k]),
-                tanh(g[2 * h + k]),
-                sigmoid(g[3 * h + k]),
-            );
-            let c = f * cp[k] + i * gg;
-            cs[k] = c;
-            out.push(o * tanh(c));
-        }
-        out.extend_from_slice(&cs);
-    }
-    out
-}
-
-/// (d gates, d c_prev) from the gates, c_prev, the output [h | c] and its gradient.
-fn lstm_bwd<T: num_like::Float>(
-    gates: &[T],
-    c_prev: &[T],
-    res: &[T],
-    grad: &[T],
-    h: usize,
-) -> (Vec<T>, Vec<T>) {
-    let rows = c_prev.len() / h;
-    let mut dg = Vec::with_capacity(rows * 4 * h);
-    let mut dcp = Vec::with_capacity(rows * h);
-    let one = T::ONE;
-    for r in 0..rows {
-        let g = &gates[r * 4 * h..(r + 1) * 4 * h];
-        let cp = &c_prev[r * h..(r + 1) * h];
-        let c = &res[r * 2 * h + h..(r + 1) * 2 * h];
-        let (gh, gc) = (
-            &grad[r * 2 * h..r * 2 * h + h],
-            &grad[r * 2 * h + h..(r + 1) * 2 * h],
-        );
-        let start = dg.len();
-        dg.resize(start + 4 * h, T::ZERO);
-        for k in 0..h {
-            let (i, f, gg, o) = (
-                sigmoid(g[k]),
-                sigmoid(g[h + k]),
-                tanh(g[2 * h + k]),
-                sigmoid(g[3 * h + k]),
-            );
-            let tc = tanh(c[k]);
-            let dc = gc[k] + gh[k] * o * (one - tc * tc);
-            dg[start + k] = dc * gg * i * (one - i);
-            dg[start + h + k] = dc * cp[k] * f * (one - f);
-            dg[start + 2 * h + k] = dc * i * (one - gg * gg);
-            dg[start + 3 * h + k] = gh[k] * tc * o * (one - o);
-            dcp.push(dc * f);
-        }
-    }
-    (dg, dcp)
-}
-
-impl CustomOp2 for LstmCell {
-    fn name(&self) -> &'static str {
-        "pdw-lstm-cell"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (rows, h4) = l1.shape().dims2()?;
-        let (rows2, h) = l2.shape().dims2()?;
-        if rows != rows2 || h4 != 4 * h {
-            candle_core::bail!("lstm-cell: gates {rows}×{h4} do not fit cell state {rows2}×{h}");
-        }
-        let out = match (s1, s2) {
-            (CpuStorage::F32(g), CpuStorage::F32(c)) => CpuStorage::F32(lstm_fwd(
-                contiguous(g, l1, "lstm-cell")?,
-                contiguous(c, l2, "lstm-cell")?,
-                h,
-            )),
-            (CpuStorage::F64(g), CpuStorage::F64(c)) => CpuStorage::F64(lstm_fwd(
-                contiguous(g, l1, "lstm-cell")?,
-                contiguous(c, l2, "lstm-cell")?,
-                h,
-            )),
-            _ => candle_core::bail!("lstm-cell: matching f32 or f64 inputs only"),
-        };
-        Ok((out, Shape::from((rows, 2 * h))))
-    }
-
-    fn bwd(
-        &self,
-        gates: &Tensor,
-        c_prev: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (rows, h) = c_prev.dims2()?;
-        let dev = res.device();
-        macro_rules! run {
-            ($t:ty) => {{
-                let v = |x: &Tensor| {
-                    x.contiguous()
-                        .and_then(|x| x.flatten_all())
-                        .and_then(|x| x.to_vec1::<$t>())
-                };
-                let (dg, dc) = lstm_bwd(&v(gates)?, &v(c_prev)?, &v(res)?, &v(grad)?, h);
-                (
-                    Tensor::from_vec(dg, (rows, 4 * h), dev)?,
-                    Tensor::from_vec(dc, (rows, h), dev)?,
-                )
-            }};
-        }
-        let (dg, dc) = match res.dtype() {
-            candle_core::DType::F64 => run!(f64),
-            _ => run!(f32),
-        };
-        Ok((Some(dg), Some(dc)))
-    }
-}
-
-/// One LSTM cell: (h, c) from pre-activation gates [B, 4H] and c_prev [B, H].
-pub fn lstm_cell(gates: &Tensor, c_prev: &Tensor) -> Result<(Tensor, Tensor)> {
-    let h = c_prev.dim(1)?;
-    let out = gates
-        .contiguous()?
-        .apply_op2(&c_prev.contiguous()?, LstmCell)?;
-    Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
-
-    #[test]
-    fn lstm_cell_matches_candle_ops_and_gradients() {
-        let dev = Device::Cpu;
-        let h = 2;
-        let gates: Vec<f64> = (0..2 * 4 * h)
-            .map(|i| ((i * 7 % 11) as f64 - 5.0) / 3.0)
-            .collect();
-        let gates = Var::from_vec(gates, (2, 4 * h), &dev).unwrap();
-        let c0 = Var::from_vec(vec![0.3f64, -0.7, 1.1, 0.05], (2, h), &dev).unwrap();
-        let (h1, c1) = lstm_cell(gates.as_tensor(), c0.as_tensor()).unwrap();
-        let g = gates.as_tensor();
-        let sig = |t: Tensor| candle_nn::ops::sigmoid(&t).unwrap();
-        let i = sig(g.narrow(1, 0, h).unwrap());
-        let f = sig(g.narrow(1, h, h).unwrap());
-        let gg = g.narrow(1, 2 * h, h).unwrap().tanh().unwrap();
-        let o = sig(g.narrow(1, 3 * h, h).unwrap());
-        let c2 = f
-            .mul(c0.as_tensor())
-            .unwrap()
-            .add(&i.mul(&gg).unwrap())
-            .unwrap();
-        let h2 = o.mul(&c2.tanh().unwrap()).unwrap();
-        let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f64>().unwrap();
-        let close = |p: &Tensor, q: &Tensor| {
-            flat(p)
-                .iter()
-                .zip(flat(q))
-                .all(|(a, b)| (a - b).abs() < 1e-12)
-        };
-        assert!(close(&h1, &h2) && close(&c1, &c2));
-        let w = Tensor::from_vec(vec![1.0f64, -2.0, 0.5, 3.0], (2, h), &dev).unwrap();
-        let loss = |h: &Tensor, c: &Tensor| {
-            h.mul(&w)
-                .unwrap()
-                .add(&c.sqr().unwrap())
-                .unwrap()
-                .sum_all()
-                .unwrap()
-        };
-        let ga = loss(&h1, &c1).backward().unwrap();
-        let gb = loss(&h2, &c2).backward().unwrap();
-        for v in [&gates, &c0] {
-            assert!(close(
-                ga.get(v.as_tensor()).unwrap(),
-                gb.get(v.as_tensor()).unwrap()
-            ));
-        }
-    }
 
     #[test]
     fn bias_act_matches_candle_ops_and_gradients() {

@@ -181,7 +181,13 @@ impl Lstm {
 
     fn step_from_input_gates(&self, xg: &Tensor, s: &LstmState) -> Result<LstmState> {
         let gates = xg.add(&s.h.matmul(self.w_hh.as_tensor())?)?;
-        let (h, c) = crate::fused::lstm_cell(&gates, &s.c)?;
+        let hs = self.hidden;
+        let i = candle_nn::ops::sigmoid(&gates.narrow(1, 0, hs)?)?;
+        let f = candle_nn::ops::sigmoid(&gates.narrow(1, hs, hs)?)?;
+        let g = gates.narrow(1, 2 * hs, hs)?.tanh()?;
+        let o = candle_nn::ops::sigmoid(&gates.narrow(1, 3 * hs, hs)?)?;
+        let c = f.mul(&s.c)?.add(&i.mul(&g)?)?;
+        let h = o.mul(&c.tanh()?)?;
         Ok(LstmState { h, c })
     }
 }
