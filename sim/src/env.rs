@@ -638,7 +638,7 @@ impl Env {
         }
         self.frame.work_pos.fill(0.0);
         self.frame.work_neg.fill(0.0);
-        self.frame.clear_contacts();
+        // Contacts are cleared by each physics step: the frame keeps the last one's.
         let dt = self.config.physics_dt;
         for _ in 0..self.config.decimation {
             self.physics_step(targets, dt);

@@ -191,14 +191,4 @@ impl Model {
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.inertial.mass).sum()
     }
-
-    /// Body index of a link, and the link's frame in that body.
-    pub fn link_body(&self, link: &str) -> Option<(usize, Transform)> {
-        self.bodies.iter().enumerate().find_map(|(i, b)| {
-            b.links
-                .iter()
-                .find(|(n, _)| n == link)
-                .map(|(_, t)| (i, *t))
-        })
-    }
 }
