@@ -31,12 +31,12 @@ pub fn learn(task: &str, policy: &str, steps: usize, seed: u64, json: bool) -> R
         "pendulum-novel" => false,
         other => bail!("task must be pendulum or pendulum-novel, got `{other}`"),
     };
-    let arch = match policy {
+    let recurrent = match policy {
         "mlp" => false,
         "lstm" => true,
         other => bail!("--policy must be mlp or lstm, got `{other}`"),
     };
-    let config = pendulum_config(arch);
+    let config = pendulum_config(recurrent);
     let mut env = Pendulum::new(PENDULUM_ENVS, seed, velocity);
     let mut trainer = Trainer::new(config.clone(), &env, seed, DType::F32)?;
     let per_update = PENDULUM_ENVS * config.steps_per_env;
