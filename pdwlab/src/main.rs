@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod bench_rl;
 mod robot_cmd;
+mod run_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -26,6 +27,57 @@ enum Command {
     Bench {
         #[command(subcommand)]
         command: BenchCommand,
+    },
+    /// Train one run of a study (resumes if OUT holds its checkpoint).
+    Train {
+        /// Study file (experiments/*.toml).
+        #[arg(long)]
+        study: PathBuf,
+        /// Condition id within the study.
+        #[arg(long)]
+        condition: String,
+        /// Seed.
+        #[arg(long)]
+        seed: u64,
+        /// Scale: paper, laptop or smoke.
+        #[arg(long, default_value = "laptop")]
+        scale: String,
+        /// Run directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a condition or scale field, e.g. `--set updates=40` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Worker threads (simulator and trainer).
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Evaluate a trained run at a commanded forward speed, guidance off.
+    Eval {
+        /// Run directory written by `pdwlab train`.
+        #[arg(long)]
+        run: PathBuf,
+        /// Commanded forward speed [m/s].
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Episodes (one per environment).
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Seed of the evaluation episodes.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Write environment 0's first episode, one CSV row per control step.
+        #[arg(long)]
+        trace: Option<PathBuf>,
     },
     /// Robot descriptions: import a URDF, show a robot.
     Robot {
@@ -186,6 +238,31 @@ fn main() -> Result<()> {
                 )
             }),
         },
+        Command::Train {
+            study,
+            condition,
+            seed,
+            scale,
+            out,
+            sets,
+            threads,
+            quiet,
+        } => with_threads(threads, || {
+            run_cmd::train(
+                &study, &condition, seed, &scale, &out, &sets, threads, quiet,
+            )
+        }),
+        Command::Eval {
+            run,
+            speed,
+            episodes,
+            seed,
+            threads,
+            json,
+            trace,
+        } => with_threads(threads, || {
+            run_cmd::eval(&run, speed, episodes, threads, seed, json, trace.as_deref())
+        }),
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
             RobotCommand::Show { robot } => robot_cmd::show(&robot),

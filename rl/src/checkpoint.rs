@@ -24,20 +24,42 @@ use crate::ppo::{PpoConfig, Trainer};
 const FORMAT: u32 = 1;
 
 #[derive(Serialize, Deserialize)]
-struct Meta {
-    format: u32,
-    config: PpoConfig,
-    dtype: String,
-    dims: [usize; 4],
-    seed: u64,
-    rng_stream: u64,
-    rng_word_pos: u128,
-    adam_step: u64,
-    learning_rate: f64,
-    update: u64,
-    obs_norm: Option<Normalizer>,
-    critic_norm: Option<Normalizer>,
-    episode_returns: Vec<f32>,
+pub(crate) struct Meta {
+    pub(crate) format: u32,
+    pub(crate) config: PpoConfig,
+    pub(crate) dtype: String,
+    pub(crate) dims: [usize; 4],
+    pub(crate) seed: u64,
+    pub(crate) rng_stream: u64,
+    pub(crate) rng_word_pos: u128,
+    pub(crate) adam_step: u64,
+    pub(crate) learning_rate: f64,
+    pub(crate) update: u64,
+    pub(crate) obs_norm: Option<Normalizer>,
+    pub(crate) critic_norm: Option<Normalizer>,
+    pub(crate) episode_returns: Vec<f32>,
+}
+
+/// The scalar state and every tensor of the checkpoint at `path`.
+pub(crate) fn read_meta_and_tensors(path: &Path) -> Result<(Meta, HashMap<String, Tensor>)> {
+    let mut t = candle_core::safetensors::load(path, &Device::Cpu)
+        .map_err(|e| RlError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let meta_bytes = t
+        .remove("__meta__")
+        .ok_or_else(|| {
+            RlError::Checkpoint(format!("{}: missing tensor `__meta__`", path.display()))
+        })?
+        .to_vec1::<u8>()?;
+    let meta: Meta = serde_json::from_slice(&meta_bytes)
+        .map_err(|e| RlError::Checkpoint(format!("{}: {e}", path.display())))?;
+    if meta.format != FORMAT {
+        return Err(RlError::Checkpoint(format!(
+            "{}: format {} is not {FORMAT}",
+            path.display(),
+            meta.format
+        )));
+    }
+    Ok((meta, t))
 }
 
 fn dtype_name(d: DType) -> &'static str {
@@ -107,23 +129,12 @@ impl Trainer {
     /// Restores a trainer saved by [`Trainer::save`]; `env` must have the
     /// same sizes. Returns the trainer and the caller's blob.
     pub fn load(path: &Path, env: &dyn VecEnv) -> Result<(Trainer, Vec<u8>)> {
-        let dev = Device::Cpu;
-        let mut t = candle_core::safetensors::load(path, &dev)
-            .map_err(|e| RlError::Checkpoint(format!("{}: {e}", path.display())))?;
+        let (meta, mut t) = read_meta_and_tensors(path)?;
         let mut take = |name: &str| {
             t.remove(name).ok_or_else(|| {
                 RlError::Checkpoint(format!("{}: missing tensor `{name}`", path.display()))
             })
         };
-        let meta_bytes = take("__meta__")?.to_vec1::<u8>()?;
-        let meta: Meta =
-            serde_json::from_slice(&meta_bytes).map_err(|e| RlError::Checkpoint(e.to_string()))?;
-        if meta.format != FORMAT {
-            return Err(RlError::Checkpoint(format!(
-                "format {} is not {FORMAT}",
-                meta.format
-            )));
-        }
         let blob = take("__blob__")?.to_vec1::<u8>()?;
         let dtype = if meta.dtype == "f64" {
             DType::F64

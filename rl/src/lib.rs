@@ -23,6 +23,7 @@ pub mod history;
 pub mod nets;
 pub mod normalizer;
 pub mod pendulum;
+pub mod policy;
 pub mod ppo;
 
 // Linked only to turn on gemm's AVX-512 kernels (feature `x86-v4`) for candle.
@@ -31,4 +32,5 @@ use gemm as _;
 pub use env::{StepOutput, VecEnv};
 pub use error::{Result, RlError};
 pub use nets::Arch;
+pub use policy::Policy;
 pub use ppo::{PpoConfig, Trainer, UpdateStats};

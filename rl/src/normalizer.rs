@@ -45,12 +45,15 @@ impl Normalizer {
         self.count += n;
     }
 
-    /// Normalises a batch in place: (x − mean) / (std + 1e-8).
+    /// Normalises a batch in place: (x − mean) / (std + 0.01).
     pub fn apply(&self, batch: &mut [f32]) {
         let dim = self.mean.len();
         for (i, x) in batch.iter_mut().enumerate() {
             let j = i % dim;
-            *x = ((*x as f64 - self.mean[j]) / (self.var[j].sqrt() + 1e-8)) as f32;
+            // rsl_rl's EmpiricalNormalization: (x − μ)/(σ + 0.01). The 0.01 keeps
+            // a nearly constant input (numerical noise in a planar robot's
+            // lateral components) from being blown up into unit-variance noise.
+            *x = ((*x as f64 - self.mean[j]) / (self.var[j].sqrt() + 1e-2)) as f32;
         }
     }
 }

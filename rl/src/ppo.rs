@@ -340,6 +340,33 @@ impl Trainer {
         (o, c)
     }
 
+    /// Takes the environments' current observations afresh and zeroes the
+    /// hidden states: for a caller whose environments restarted their
+    /// episodes (after a resume, when their state was not checkpointed).
+    pub fn restart_episodes(&mut self, env: &dyn VecEnv) -> Result<()> {
+        let (obs, critic_obs) = env.observe();
+        let [n, od, cd, _] = self.dims;
+        if obs.len() != n * od || critic_obs.len() != n * cd {
+            return Err(RlError::Env(format!(
+                "observe returned {} and {} values, expected {} and {}",
+                obs.len(),
+                critic_obs.len(),
+                n * od,
+                n * cd
+            )));
+        }
+        self.obs = obs;
+        self.critic_obs = critic_obs;
+        let zero = |s: &Option<LstmState>| {
+            s.as_ref()
+                .map(|s| LstmState::zeros(n, s.h.dim(1)?, self.dtype, &self.device))
+                .transpose()
+        };
+        self.actor_state = zero(&self.actor_state)?;
+        self.critic_state = zero(&self.critic_state)?;
+        Ok(())
+    }
+
     /// The policy's mean action for the current observations (no sampling,
     /// hidden state advanced), for evaluation.
     pub fn act_deterministic(&mut self) -> Result<Vec<f32>> {

@@ -594,6 +594,19 @@ impl Env {
         ]
     }
 
+    /// The force the tilted-gravity field applied in the last physics step,
+    /// summed over every body [N, world]: Σ_i m_i (g̃ − g0) (Sec. III-B),
+    /// read back from the bodies rather than recomputed.
+    pub fn tilt_force_total(&self) -> V3 {
+        let mut f = Vector::ZERO;
+        for h in &self.bodies {
+            if let Some(rb) = self.world.bodies.get(*h) {
+                f += rb.user_force();
+            }
+        }
+        [f.x as f64, f.y as f64, f.z as f64]
+    }
+
     /// Adds Δv to the base's velocity (world frame; only x for a sagittal root).
     pub fn push(&mut self, dv: [f32; 2]) {
         let root = self.model.root;

@@ -1,0 +1,23 @@
+//! # locomotion — the PDW-guided velocity task
+//!
+//! The task of the paper on top of [`sim`] and [`rl`]: velocity commands,
+//! observations and actions ([`task`]); the baseline reward and the
+//! PDW-inspired terms ([`reward`]); the curriculum schedule and the
+//! tilted-gravity field ([`curriculum`]); command sampling ([`command`]);
+//! studies, conditions and scales as data ([`spec`]); and the run loop that
+//! trains and evaluates one (condition, seed, scale) ([`run`]).
+//!
+//! Every formula cites the paper's equation or table it implements.
+#![deny(missing_docs)]
+
+pub mod command;
+pub mod curriculum;
+pub mod error;
+pub mod reward;
+pub mod run;
+pub mod spec;
+pub mod task;
+
+pub use error::{LocoError, Result};
+pub use spec::{Condition, Scale, Study};
+pub use task::{EpisodeSummary, LocomotionEnv, TaskOptions};

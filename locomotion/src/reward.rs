@@ -1,0 +1,341 @@
+//! The reward: r^base, the 14 terms of table `tab:impl_basereward`, and the
+//! PDW-inspired terms of Sec. III-C, each × σ(k). The reward manager forms
+//! r_t = Δt Σ_i w_i f_i(s_t, a_t) (note under tab:impl_ppo), so the weights
+//! here are the table's raw coefficients.
+
+use serde::Serialize;
+
+/// Tracking-kernel width σ of terms 1–2 (tab:impl_basereward: 0.5).
+pub const TRACKING_SIGMA: f64 = 0.5;
+/// Contact-force threshold of term 14 [N].
+pub const CONTACT_FORCE: f64 = 1.0;
+/// Translational dead zone [m/s] (Sec. IV-C); also the stand-still test of κ(c).
+pub const DEAD_ZONE_V: f64 = 0.1;
+/// Yaw-rate dead zone [rad/s].
+pub const DEAD_ZONE_W: f64 = 0.05;
+
+/// Which group a term belongs to (the paper's grouping of r^base, Sec. III-A).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Group {
+    /// Linear- and angular-velocity tracking (1–2).
+    Tracking,
+    /// Alive bonus, base angular velocity, orientation (3–5): body stability.
+    Stability,
+    /// Joint velocity, acceleration, limits (6, 7, 9): joint motion.
+    JointMotion,
+    /// Action rate (8): smoothness.
+    Smoothness,
+    /// Arm, waist and hip posture (11–13).
+    Posture,
+    /// Undesired contacts (14).
+    Contacts,
+    /// Energy (10): actuator effort.
+    Effort,
+    /// The PDW-inspired terms, × σ(k).
+    Pdw,
+}
+
+/// One reward term: name (as logged), group, weight w_i.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Term {
+    /// Name in the training log.
+    pub name: &'static str,
+    /// Group.
+    pub group: Group,
+    /// Raw weight w_i (before Δt).
+    pub weight: f64,
+}
+
+/// The 14 baseline terms of tab:impl_basereward, in the table's order.
+pub const BASE_TERMS: [Term; 14] = [
+    Term {
+        name: "lin_vel_tracking",
+        group: Group::Tracking,
+        weight: 1.0,
+    },
+    Term {
+        name: "ang_vel_tracking",
+        group: Group::Tracking,
+        weight: 1.0,
+    },
+    Term {
+        name: "alive",
+        group: Group::Stability,
+        weight: 0.15,
+    },
+    Term {
+        name: "base_ang_vel_xy",
+        group: Group::Stability,
+        weight: -0.05,
+    },
+    Term {
+        name: "base_orientation",
+        group: Group::Stability,
+        weight: -1.0,
+    },
+    Term {
+        name: "joint_vel",
+        group: Group::JointMotion,
+        weight: -1e-3,
+    },
+    Term {
+        name: "joint_acc",
+        group: Group::JointMotion,
+        weight: -2.5e-7,
+    },
+    Term {
+        name: "action_rate",
+        group: Group::Smoothness,
+        weight: -0.05,
+    },
+    Term {
+        name: "joint_limits",
+        group: Group::JointMotion,
+        weight: -5.0,
+    },
+    Term {
+        name: "energy",
+        group: Group::Effort,
+        weight: -2e-5,
+    },
+    Term {
+        name: "arm_posture",
+        group: Group::Posture,
+        weight: -0.1,
+    },
+    Term {
+        name: "waist_posture",
+        group: Group::Posture,
+        weight: -1.0,
+    },
+    Term {
+        name: "hip_posture",
+        group: Group::Posture,
+        weight: -1.0,
+    },
+    Term {
+        name: "undesired_contacts",
+        group: Group::Contacts,
+        weight: -1.0,
+    },
+];
+
+/// Names of the PDW terms as logged (their weights come from the condition).
+pub const PDW_TERMS: [&str; 3] = ["positive_work", "velocity_band", "bilateral_flight"];
+
+/// Number of logged terms: 14 baseline + 3 PDW.
+pub const NUM_TERMS: usize = 17;
+
+/// Joint groups of the posture terms (tab:impl_basereward note).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointGroup {
+    /// Shoulder, elbow, wrist.
+    Arm,
+    /// Waist joints.
+    Waist,
+    /// Hip roll and hip yaw.
+    HipRollYaw,
+    /// Everything else (hip pitch, knee, ankle).
+    Other,
+}
+
+impl JointGroup {
+    /// The group of a G1 joint, by name.
+    pub fn of(joint: &str) -> JointGroup {
+        if joint.contains("shoulder") || joint.contains("elbow") || joint.contains("wrist") {
+            JointGroup::Arm
+        } else if joint.contains("waist") {
+            JointGroup::Waist
+        } else if joint.contains("hip_roll") || joint.contains("hip_yaw") {
+            JointGroup::HipRollYaw
+        } else {
+            JointGroup::Other
+        }
+    }
+}
+
+/// κ(c): 2 under a near-zero command (‖c_v‖ < 0.1 m/s and |ω*| < 0.05 rad/s), else 1.
+pub fn stand_still_boost(cmd: [f64; 3]) -> f64 {
+    if cmd[0].hypot(cmd[1]) < DEAD_ZONE_V && cmd[2].abs() < DEAD_ZONE_W {
+        2.0
+    } else {
+        1.0
+    }
+}
+
+/// Everything one step's reward is computed from.
+#[derive(Clone, Debug, Default)]
+pub struct StepState<'a> {
+    /// Command (v_x*, v_y*, ω_z*) in the yaw-aligned frame.
+    pub cmd: [f64; 3],
+    /// Base linear velocity in the yaw-aligned frame.
+    pub lin_vel_yaw: [f64; 3],
+    /// Base angular velocity, body frame.
+    pub ang_vel_body: [f64; 3],
+    /// Base yaw rate (world z).
+    pub yaw_rate: f64,
+    /// Nominal gravity direction in the body frame.
+    pub gravity_body: [f64; 3],
+    /// Joint positions, velocities, previous-step velocities, torques.
+    pub q: &'a [f32],
+    /// Joint velocities.
+    pub qd: &'a [f32],
+    /// Joint velocities of the previous control step.
+    pub qd_prev: &'a [f32],
+    /// Applied joint torques.
+    pub tau: &'a [f32],
+    /// This action and the previous one.
+    pub action: &'a [f32],
+    /// The previous action.
+    pub action_prev: &'a [f32],
+    /// Default joint positions q̄.
+    pub q_default: &'a [f32],
+    /// Joint limits (lower, upper).
+    pub limits: &'a [(f32, f32)],
+    /// Joint groups.
+    pub groups: &'a [JointGroup],
+    /// Net contact force magnitude per body [N].
+    pub body_force: &'a [f64],
+    /// Bodies that term 14 ignores (the ankles).
+    pub contact_exempt: &'a [bool],
+    /// Foot contact indicators χ (left, right).
+    pub feet_contact: [bool; 2],
+    /// The step ended the episode in a terminal state.
+    pub terminated: bool,
+    /// Control period Δt [s].
+    pub dt: f64,
+}
+
+/// The PDW terms' settings for this step (σ and whether each is on).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PdwSettings {
+    /// σ(k).
+    pub sigma: f64,
+    /// w_PW, or 0 when the term is off.
+    pub pw_weight: f64,
+    /// w_VB, or 0 when off.
+    pub vb_weight: f64,
+    /// v_min.
+    pub vb_v_min: f64,
+    /// The band's upper bound, absolute (m/s) or relative (η_VB).
+    pub vb_cap: f64,
+    /// Whether the cap is η_VB s* (true) or absolute (false).
+    pub vb_cap_relative: bool,
+    /// w_air, or 0 when off.
+    pub air_weight: f64,
+    /// v_thr.
+    pub air_v_thr: f64,
+}
+
+fn sq(x: f64) -> f64 {
+    x * x
+}
+
+/// f_i of the 14 baseline terms (unweighted, before Δt), in table order.
+pub fn base_terms(s: &StepState) -> [f64; 14] {
+    let kappa = stand_still_boost(s.cmd);
+    let s2 = sq(TRACKING_SIGMA);
+    let lin_err = sq(s.cmd[0] - s.lin_vel_yaw[0]) + sq(s.cmd[1] - s.lin_vel_yaw[1]);
+    let n = s.q.len();
+    let mut f = [0.0; 14];
+    f[0] = (-lin_err / s2).exp();
+    f[1] = (-sq(s.cmd[2] - s.yaw_rate) / s2).exp();
+    f[2] = if s.terminated { 0.0 } else { 1.0 };
+    f[3] = sq(s.ang_vel_body[0]) + sq(s.ang_vel_body[1]);
+    f[4] = sq(s.gravity_body[0]) + sq(s.gravity_body[1]);
+    let (mut posture_arm, mut posture_waist, mut posture_hip) = (0.0, 0.0, 0.0);
+    for j in 0..n {
+        let (q, qd) = (s.q[j] as f64, s.qd[j] as f64);
+        f[5] += sq(qd);
+        f[6] += sq((qd - s.qd_prev[j] as f64) / s.dt);
+        f[7] += sq(s.action[j] as f64 - s.action_prev[j] as f64);
+        let (lo, hi) = (s.limits[j].0 as f64, s.limits[j].1 as f64);
+        f[8] += (lo - q).max(0.0) + (q - hi).max(0.0);
+        f[9] += (s.tau[j] as f64).abs() * qd.abs();
+        let dev = (q - s.q_default[j] as f64).abs();
+        match s.groups[j] {
+            JointGroup::Arm => posture_arm += dev,
+            JointGroup::Waist => posture_waist += dev,
+            JointGroup::HipRollYaw => posture_hip += dev,
+            JointGroup::Other => {}
+        }
+    }
+    f[7] *= kappa;
+    f[10] = kappa * posture_arm;
+    f[11] = kappa * posture_waist;
+    f[12] = kappa * posture_hip;
+    f[13] = s
+        .body_force
+        .iter()
+        .zip(s.contact_exempt)
+        .filter(|(force, exempt)| !**exempt && **force > CONTACT_FORCE)
+        .count() as f64;
+    f
+}
+
+/// The PDW terms' values r^PW, r^VB, r^air (weighted and × σ, before Δt).
+pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
+    let speed = s.cmd[0].hypot(s.cmd[1]);
+    // Sec. III-C, r^PW = −w_PW σ Σ_j [τ_j q̇_j]₊.
+    let pw = if p.pw_weight > 0.0 {
+        let pos: f64 = s
+            .tau
+            .iter()
+            .zip(s.qd)
+            .map(|(t, v)| (*t as f64 * *v as f64).max(0.0))
+            .sum();
+        -p.pw_weight * p.sigma * pos
+    } else {
+        0.0
+    };
+    // r^VB = w_VB σ 1[v_min ≤ v · ĉ ≤ cap], stationary commands excluded.
+    let vb = if p.vb_weight > 0.0 && speed >= DEAD_ZONE_V {
+        let along = (s.lin_vel_yaw[0] * s.cmd[0] + s.lin_vel_yaw[1] * s.cmd[1]) / speed;
+        let cap = if p.vb_cap_relative {
+            p.vb_cap * speed
+        } else {
+            p.vb_cap
+        };
+        if along >= p.vb_v_min && along <= cap {
+            p.vb_weight * p.sigma
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
+    // r^air = −w_air σ 1[χ_L = 0 ∧ χ_R = 0] 1[s* < v_thr].
+    let air =
+        if p.air_weight > 0.0 && !s.feet_contact[0] && !s.feet_contact[1] && speed < p.air_v_thr {
+            -p.air_weight * p.sigma
+        } else {
+            0.0
+        };
+    [pw, vb, air]
+}
+
+/// One step's reward r_t = Δt Σ w_i f_i, and each term's contribution to it
+/// (weighted, × Δt), baseline terms first, then the three PDW terms.
+pub fn reward(s: &StepState, p: &PdwSettings) -> (f64, [f64; NUM_TERMS]) {
+    let base = base_terms(s);
+    let pdw = pdw_terms(s, p);
+    let mut parts = [0.0; NUM_TERMS];
+    for (i, t) in BASE_TERMS.iter().enumerate() {
+        parts[i] = s.dt * t.weight * base[i];
+    }
+    for (i, v) in pdw.iter().enumerate() {
+        parts[14 + i] = s.dt * v;
+    }
+    (parts.iter().sum(), parts)
+}
+
+/// Names of all logged terms in [`reward`]'s order.
+pub fn term_names() -> [&'static str; NUM_TERMS] {
+    let mut out = [""; NUM_TERMS];
+    for (i, t) in BASE_TERMS.iter().enumerate() {
+        out[i] = t.name;
+    }
+    out[14..].copy_from_slice(&PDW_TERMS);
+    out
+}

@@ -1,0 +1,543 @@
+//! One run, end to end: a (study, condition, seed, scale) resolved into a
+//! [`RunSpec`], trained into a run directory with checkpoints and a
+//! per-update training log (resuming from the last checkpoint if the
+//! directory has one), and evaluated under nominal dynamics.
+//!
+//! Run directory: `run.json` (the spec), `checkpoint.safetensors` (the
+//! latest full trainer state, with the curriculum in its blob),
+//! `train_log.jsonl` (one [`UpdateLog`] per line).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::DType;
+use rl::{Policy, PpoConfig, Trainer, VecEnv};
+use serde::{Deserialize, Serialize};
+use sim::{Randomization, Robot};
+
+use crate::curriculum::Schedule;
+use crate::error::{LocoError, Result};
+use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
+use crate::task::{CurriculumState, EpisodeSummary, LocomotionEnv, RolloutStats, TaskOptions};
+
+/// Everything that defines a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSpec {
+    /// Study name.
+    pub study: String,
+    /// Condition id within the study.
+    pub condition_id: String,
+    /// The condition after overrides.
+    pub condition: Condition,
+    /// Scale name.
+    pub scale_name: String,
+    /// The scale after overrides.
+    pub scale: Scale,
+    /// Seed.
+    pub seed: u64,
+    /// The `KEY=VALUE` overrides applied, in order.
+    pub overrides: Vec<String>,
+}
+
+impl RunSpec {
+    /// Resolves a run of `study`, applying `sets` to its condition and scale.
+    pub fn resolve(
+        study: &Study,
+        condition_id: &str,
+        scale_name: &str,
+        seed: u64,
+        sets: &[String],
+    ) -> Result<RunSpec> {
+        let mut condition = study.condition(condition_id)?.clone();
+        let mut scale = study.scale(scale_name)?.clone();
+        apply_overrides(&mut condition, &mut scale, sets)?;
+        Ok(RunSpec {
+            study: study.name.clone(),
+            condition_id: condition_id.into(),
+            condition,
+            scale_name: scale_name.into(),
+            scale,
+            seed,
+            overrides: sets.to_vec(),
+        })
+    }
+
+    /// The PPO settings of this run (tab:impl_ppo with the scale's sizes).
+    pub fn ppo_config(&self) -> PpoConfig {
+        let mut c = PpoConfig::paper(self.scale.arch(self.condition.policy));
+        c.steps_per_env = self.scale.steps_per_env;
+        c.epochs = self.scale.epochs;
+        c.minibatches = self.scale.minibatches;
+        c.learning_rate = self.scale.learning_rate;
+        c.normalize_obs = self.scale.normalize_obs;
+        c
+    }
+
+    fn robot(&self) -> Result<Robot> {
+        Ok(Robot::by_name(&self.scale.robot)?)
+    }
+}
+
+/// One line of the training log.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UpdateLog {
+    /// Updates done (1 after the first).
+    pub update: u64,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Curriculum counter k [episodes] during this update.
+    pub k: f64,
+    /// σ(k).
+    pub sigma: f64,
+    /// θ(k) [deg].
+    pub theta_deg: f64,
+    /// The forward study's v_x* range after this update.
+    pub speed_range: [f64; 2],
+    /// Mean reward per step.
+    pub mean_reward: f64,
+    /// The rollout's statistics: reward terms, episode length, step events.
+    #[serde(flatten)]
+    pub rollout: RolloutStats,
+    /// Mean return of the last ≤ 100 episodes.
+    pub mean_episode_return: Option<f64>,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean action std.
+    pub action_std: f64,
+    /// Mean KL of the update.
+    pub kl: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Wall-clock seconds since this process started training.
+    pub elapsed_s: f64,
+    /// Seconds collecting / learning in this update.
+    pub collect_s: f64,
+    /// Seconds in the PPO epochs.
+    pub learn_s: f64,
+}
+
+/// Files of a run directory.
+pub struct RunDir {
+    /// The directory.
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root`.
+    pub fn new(root: &Path) -> RunDir {
+        RunDir {
+            root: root.to_path_buf(),
+        }
+    }
+    /// `run.json`.
+    pub fn spec(&self) -> PathBuf {
+        self.root.join("run.json")
+    }
+    /// The latest checkpoint.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.root.join("checkpoint.safetensors")
+    }
+    /// The training log.
+    pub fn log(&self) -> PathBuf {
+        self.root.join("train_log.jsonl")
+    }
+
+    /// Reads `run.json`.
+    pub fn read_spec(&self) -> Result<RunSpec> {
+        let p = self.spec();
+        let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
+        serde_json::from_str(&text).map_err(|e| LocoError::Spec {
+            at: p.display().to_string(),
+            key: String::new(),
+            problem: e.to_string(),
+        })
+    }
+}
+
+fn io(p: &Path, e: std::io::Error) -> LocoError {
+    LocoError::Io {
+        path: p.display().to_string(),
+        source: e,
+    }
+}
+
+/// Domain randomisation of a training run.
+fn training_randomization(scale: &Scale) -> Randomization {
+    if scale.randomize {
+        Randomization::paper()
+    } else {
+        Randomization::none()
+    }
+}
+
+/// Evaluation is under nominal dynamics (Sec. IV-D): nominal friction and
+/// mass and no pushes; only the reset pose and joint velocities vary, so
+/// the episodes differ.
+pub fn evaluation_randomization() -> Randomization {
+    Randomization {
+        reset_xy: 0.5,
+        reset_yaw: true,
+        reset_joint_velocity: 1.0,
+        ..Randomization::none()
+    }
+}
+
+/// Seed of the environments: a stream apart from the trainer's, and a
+/// fresh one at each resume (the episodes restart there).
+fn env_seed(seed: u64, update: u64) -> u64 {
+    seed ^ 0x5EED_0FE4_F100_0000 ^ update.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// What a finished (or stopped) training reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// Updates done.
+    pub updates: u64,
+    /// Environment steps done in this process.
+    pub env_steps: u64,
+    /// Wall-clock seconds of this process.
+    pub seconds: f64,
+    /// Whether it resumed from a checkpoint.
+    pub resumed_from: Option<u64>,
+}
+
+/// Trains `spec` into `dir` on `threads` threads, calling `on_update` after
+/// every update; `stop` is polled between updates (a stop checkpoints).
+/// A directory holding a checkpoint of the same spec resumes from it.
+pub fn train(
+    spec: &RunSpec,
+    dir: &Path,
+    threads: usize,
+    mut on_update: impl FnMut(&UpdateLog),
+    stop: &dyn Fn() -> bool,
+) -> Result<TrainSummary> {
+    let rd = RunDir::new(dir);
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    if rd.spec().exists() {
+        let existing = rd.read_spec()?;
+        if &existing != spec {
+            return Err(LocoError::Spec {
+                at: rd.spec().display().to_string(),
+                key: "run".into(),
+                problem: "the directory holds a different run; choose another --out".into(),
+            });
+        }
+    } else {
+        let text = serde_json::to_string_pretty(spec)
+            .map_err(|e| LocoError::Unsupported(e.to_string()))?;
+        std::fs::write(rd.spec(), text).map_err(|e| io(&rd.spec(), e))?;
+    }
+    let robot = spec.robot()?;
+    let total = spec.scale.updates;
+    let resume = rd.checkpoint().exists();
+    let make_env = |update: u64| {
+        LocomotionEnv::new(
+            &robot,
+            &spec.condition,
+            TaskOptions {
+                envs: spec.scale.envs,
+                seed: env_seed(spec.seed, update),
+                threads,
+                history: spec.scale.history,
+                episode_seconds: spec.scale.episode_seconds,
+                guidance: true,
+                fixed_command: None,
+                randomization: training_randomization(&spec.scale),
+            },
+        )
+    };
+    let (mut env, mut trainer, resumed_from) = if resume {
+        // Peek the update counter through a throwaway environment of the same sizes.
+        let probe = make_env(0)?;
+        let (mut trainer, blob) = Trainer::load(&rd.checkpoint(), &probe)?;
+        drop(probe);
+        let at = trainer.updates();
+        let mut env = make_env(at)?;
+        let state: CurriculumState = serde_json::from_slice(&blob)
+            .map_err(|e| LocoError::Unsupported(format!("checkpoint blob: {e}")))?;
+        env.restore_curriculum(&state);
+        trainer.restart_episodes(&env)?;
+        truncate_log(&rd.log(), at)?;
+        (env, trainer, Some(at))
+    } else {
+        let env = make_env(0)?;
+        let trainer = Trainer::new(spec.ppo_config(), &env, spec.seed, DType::F32)?;
+        if rd.log().exists() {
+            std::fs::remove_file(rd.log()).map_err(|e| io(&rd.log(), e))?;
+        }
+        (env, trainer, None)
+    };
+    let schedule = Schedule {
+        k_w: spec.condition.k_w,
+        k_t: spec.condition.k_t,
+        k_final: spec.condition.k_final,
+    };
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(rd.log())
+        .map_err(|e| io(&rd.log(), e))?;
+    let t0 = Instant::now();
+    let mut steps = 0u64;
+    let batch = (spec.scale.envs * spec.scale.steps_per_env) as u64;
+    let save = |trainer: &Trainer, env: &LocomotionEnv| -> Result<()> {
+        let blob = serde_json::to_vec(&env.curriculum_state())
+            .map_err(|e| LocoError::Unsupported(e.to_string()))?;
+        trainer.save(&rd.checkpoint(), &blob)?;
+        Ok(())
+    };
+    while trainer.updates() < total {
+        if stop() {
+            break;
+        }
+        let done = trainer.updates();
+        env.set_progress(schedule.k_at(done, total));
+        let (k, _, sigma, theta) = env.progress();
+        let stats = trainer.update(&mut env)?;
+        steps += batch;
+        let finished = env.take_finished();
+        let rollout = env.take_stats(&finished);
+        let line = UpdateLog {
+            update: stats.update,
+            env_steps: stats.update * batch,
+            k,
+            sigma,
+            theta_deg: theta.to_degrees(),
+            speed_range: env.curriculum_state().speed_range,
+            mean_reward: stats.mean_reward,
+            rollout,
+            mean_episode_return: stats.mean_episode_return,
+            learning_rate: stats.learning_rate,
+            action_std: stats.action_std,
+            kl: stats.kl,
+            value_loss: stats.value_loss,
+            elapsed_s: t0.elapsed().as_secs_f64(),
+            collect_s: stats.collect_seconds,
+            learn_s: stats.learn_seconds,
+        };
+        let text =
+            serde_json::to_string(&line).map_err(|e| LocoError::Unsupported(e.to_string()))?;
+        writeln!(log, "{text}").map_err(|e| io(&rd.log(), e))?;
+        on_update(&line);
+        if stats.update % spec.scale.checkpoint_every == 0 || stats.update == total {
+            log.flush().map_err(|e| io(&rd.log(), e))?;
+            save(&trainer, &env)?;
+        }
+    }
+    log.flush().map_err(|e| io(&rd.log(), e))?;
+    if trainer.updates() % spec.scale.checkpoint_every != 0 && trainer.updates() != total {
+        save(&trainer, &env)?;
+    }
+    Ok(TrainSummary {
+        updates: trainer.updates(),
+        env_steps: steps,
+        seconds: t0.elapsed().as_secs_f64(),
+        resumed_from,
+    })
+}
+
+/// Drops log lines past update `at` (written after the checkpoint a resume starts from).
+fn truncate_log(path: &Path, at: u64) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let mut kept = String::new();
+    for line in text.lines() {
+        let update = serde_json::from_str::<serde_json::Value>(line)
+            .ok()
+            .and_then(|v| v.get("update").and_then(|u| u.as_u64()));
+        if matches!(update, Some(u) if u <= at) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    std::fs::write(path, kept).map_err(|e| io(path, e))
+}
+
+/// The training log of a run directory.
+pub fn read_log(dir: &Path) -> Result<Vec<UpdateLog>> {
+    let p = RunDir::new(dir).log();
+    let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            serde_json::from_str(l).map_err(|e| LocoError::Spec {
+                at: p.display().to_string(),
+                key: String::new(),
+                problem: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// The evaluation's summary over its episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Commanded speed [m/s].
+    pub speed: f64,
+    /// Episodes.
+    pub episodes: usize,
+    /// Fraction that lasted the whole episode.
+    pub survival: f64,
+    /// Mean velocity-tracking error (sagittal form for the forward study,
+    /// planar otherwise) [m/s].
+    pub tracking_error: f64,
+    /// Mean realised speed d / (T Δt) [m/s].
+    pub mean_speed: f64,
+    /// Mean distance [m].
+    pub distance: f64,
+    /// Mean CoT over episodes of at least 0.5 m.
+    pub cot: Option<f64>,
+    /// Mean CoT⁺.
+    pub cot_pos: Option<f64>,
+    /// Mean CoT⁻.
+    pub cot_neg: Option<f64>,
+    /// Mean gait symmetry (stance-duration ratio) over episodes with stances on both feet.
+    pub gait_symmetry: Option<f64>,
+    /// Mean step events per episode.
+    pub step_events: f64,
+    /// Every episode.
+    pub records: Vec<EpisodeSummary>,
+}
+
+/// Evaluates the latest checkpoint of run `dir` at forward speed `speed`
+/// over `episodes` episodes (one per environment), guidance off.
+pub fn evaluate(
+    dir: &Path,
+    speed: f64,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    trace: Option<&mut dyn Write>,
+) -> Result<EvalReport> {
+    let mut trace = trace;
+    let rd = RunDir::new(dir);
+    let spec = rd.read_spec()?;
+    if !rd.checkpoint().exists() {
+        return Err(LocoError::Unsupported(format!(
+            "{}: no checkpoint yet; train the run first",
+            rd.checkpoint().display()
+        )));
+    }
+    if episodes == 0 {
+        return Err(LocoError::Spec {
+            at: "eval".into(),
+            key: "episodes".into(),
+            problem: "must be at least 1".into(),
+        });
+    }
+    if !speed.is_finite() {
+        return Err(LocoError::Spec {
+            at: "eval".into(),
+            key: "speed".into(),
+            problem: "must be a number".into(),
+        });
+    }
+    let robot = spec.robot()?;
+    let mut env = LocomotionEnv::new(
+        &robot,
+        &spec.condition,
+        TaskOptions {
+            envs: episodes,
+            seed: seed ^ 0xE7A1_0000,
+            threads,
+            history: spec.scale.history,
+            episode_seconds: spec.scale.episode_seconds,
+            guidance: false,
+            fixed_command: Some([speed, 0.0, 0.0]),
+            randomization: evaluation_randomization(),
+        },
+    )?;
+    let mut policy = Policy::load(&rd.checkpoint())?;
+    if policy.obs_dim() != env.obs_dim() || policy.action_dim() != env.action_dim() {
+        return Err(LocoError::Unsupported(format!(
+            "checkpoint expects {} observations and {} actions, the task has {} and {}",
+            policy.obs_dim(),
+            policy.action_dim(),
+            env.obs_dim(),
+            env.action_dim()
+        )));
+    }
+    let mut records: Vec<Option<EpisodeSummary>> = vec![None; episodes];
+    let mut obs = env.observe().0;
+    let limit = env.episode_steps() as usize + 1;
+    if let Some(w) = trace.as_mut() {
+        writeln!(
+            w,
+            "step,x,z,vx,vz,pitch_rate,left_contact,right_contact,power_pos,power_neg"
+        )
+        .map_err(|e| io(Path::new("trace"), e))?;
+    }
+    for step in 0..limit {
+        let actions = policy.act(&obs)?;
+        let out = env.step(&actions)?;
+        if let Some(w) = trace.as_mut()
+            && records[0].is_none()
+        {
+            // Environment 0's first episode, one row per control step.
+            let f = env.sim().env(0).frame();
+            let dt = 0.02f32;
+            writeln!(
+                w,
+                "{step},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{:.3},{:.3}",
+                f.base_pos[0],
+                f.base_pos[2],
+                f.lin_vel_yaw[0],
+                f.lin_vel_yaw[2],
+                f.ang_vel_body[1],
+                f.foot_contact[0] as u8,
+                f.foot_contact[1] as u8,
+                f.total_work_pos() / dt,
+                f.total_work_neg() / dt
+            )
+            .map_err(|e| io(Path::new("trace"), e))?;
+        }
+        for e in env.take_finished() {
+            let i = e.env;
+            if records[i].is_none() {
+                records[i] = Some(e);
+            }
+        }
+        let done: Vec<bool> = out
+            .terminated
+            .iter()
+            .zip(&out.truncated)
+            .map(|(a, b)| *a || *b)
+            .collect();
+        policy.reset_done(&done)?;
+        obs = out.obs;
+        if records.iter().all(Option::is_some) {
+            break;
+        }
+    }
+    let records: Vec<EpisodeSummary> = records.into_iter().flatten().collect();
+    let m = records.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&EpisodeSummary) -> f64| records.iter().map(f).sum::<f64>() / m;
+    let mean_opt = |f: &dyn Fn(&EpisodeSummary) -> Option<f64>| {
+        let v: Vec<f64> = records.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let sagittal = spec.condition.commands == CommandSet::Forward;
+    Ok(EvalReport {
+        speed,
+        episodes: records.len(),
+        survival: mean(&|e| if e.terminated { 0.0 } else { 1.0 }),
+        tracking_error: mean(&|e| {
+            if sagittal {
+                e.tracking_error_x
+            } else {
+                e.tracking_error_xy
+            }
+        }),
+        mean_speed: mean(&|e| e.mean_speed),
+        distance: mean(&|e| e.distance),
+        cot: mean_opt(&|e| e.cot()),
+        cot_pos: mean_opt(&|e| e.cot_split().map(|c| c.0)),
+        cot_neg: mean_opt(&|e| e.cot_split().map(|c| c.1)),
+        gait_symmetry: mean_opt(&|e| e.gait_symmetry()),
+        step_events: mean(&|e| e.step_events as f64),
+        records,
+    })
+}

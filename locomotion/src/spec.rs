@@ -1,0 +1,601 @@
+//! Studies as data: a study file names its seeds, its scales and its
+//! conditions; a condition is every switch of the method (tilt, θ_init,
+//! θ_back, permanent tilt, K_w/K_t/K_final, the PDW terms and their
+//! weights, the command curriculum, AMP, the policy architecture); a scale
+//! is the sizes (robot, environments, updates, network sizes, learning rate).
+//!
+//! Defaults are the paper's values; a file says only what differs. Every
+//! field can be overridden by key (`--set KEY=VALUE`); an unknown key, a
+//! value of the wrong type or out of range is an error that names the file,
+//! the table and the key.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::LocoError;
+
+/// Declares a settings struct whose fields have defaults and can be set by
+/// key from a TOML value, so that files and `--set` share one code path.
+macro_rules! settings {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident {
+            $( $(#[doc = $doc:literal])* $field:ident : $ty:ty = $default:expr, )*
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        pub struct $name {
+            $( $(#[doc = $doc])* pub $field: $ty, )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                $name { $( $field: $default, )* }
+            }
+        }
+
+        impl $name {
+            /// Every key, in declaration order.
+            pub const KEYS: &'static [&'static str] = &[$(stringify!($field)),*];
+
+            /// Sets the field `key` from a TOML value. `Ok(false)`: no such key.
+            pub fn set(&mut self, key: &str, value: toml::Value) -> Result<bool, String> {
+                match key {
+                    $( stringify!($field) => {
+                        self.$field = <$ty>::deserialize(value).map_err(|e| e.to_string())?;
+                        Ok(true)
+                    } )*
+                    _ => Ok(false),
+                }
+            }
+        }
+    };
+}
+
+/// Which command distribution a condition trains on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CommandSet {
+    /// The forward mechanism study: v_x* only (Sec. IV-A, tab:impl_pdw).
+    Forward,
+    /// The deployment task: (v_x*, v_y*, ω_z*) over the ranges of Sec. IV-C.
+    Omni,
+}
+
+/// How the velocity band's upper bound is set (Sec. III-C, tab:impl_pdw).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VbCap {
+    /// A fixed speed [m/s] (the forward study: 1.0).
+    Absolute,
+    /// η_VB s*, relative to the commanded speed (omnidirectional: η_VB = 1.2).
+    Relative,
+}
+
+/// Policy (and critic) architecture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyKind {
+    /// Single-layer LSTM then an MLP head (Sec. IV-B).
+    Lstm,
+    /// Feed-forward MLP (App. app:arch).
+    Mlp,
+}
+
+settings! {
+    /// One training condition. Defaults: the paper's values (tab:impl_pdw,
+    /// tab:impl_amp), every guidance component off.
+    pub struct Condition {
+        /// Name in tables and plots.
+        label: String = String::new(),
+        /// Command distribution: "forward" or "omni".
+        commands: CommandSet = CommandSet::Omni,
+        /// Command-conditioned tilted gravity (Sec. III-B).
+        tilt: bool = false,
+        /// θ_init [deg] (tab:impl_pdw: 5).
+        theta_init_deg: f64 = 5.0,
+        /// θ_back [deg] (tab:impl_pdw: 3).
+        theta_back_deg: f64 = 3.0,
+        /// Keep θ = θ_init for the whole run (Sec. V-C, permanent-tilt control).
+        permanent_tilt: bool = false,
+        /// K_w, end of full assistance [episodes] (150 omni, 100 forward).
+        k_w: f64 = 150.0,
+        /// K_t, end of the transition [episodes] (200).
+        k_t: f64 = 200.0,
+        /// K_final, end of training [episodes] (360).
+        k_final: f64 = 360.0,
+        /// Velocity-band reward r^VB (Sec. III-C).
+        velocity_band: bool = false,
+        /// w_VB (0.3).
+        vb_weight: f64 = 0.3,
+        /// v_min [m/s] (0.05).
+        vb_v_min: f64 = 0.05,
+        /// "absolute" (forward study) or "relative" (omnidirectional).
+        vb_cap_kind: VbCap = VbCap::Relative,
+        /// The cap: m/s when absolute (1.0), η_VB when relative (1.2).
+        vb_cap: f64 = 1.2,
+        /// Positive-work penalty r^PW (Sec. III-C).
+        positive_work: bool = false,
+        /// w_PW (5e-4).
+        pw_weight: f64 = 5e-4,
+        /// Bilateral-flight penalty r^air (Sec. III-C).
+        bilateral_flight: bool = false,
+        /// w_air (1.0).
+        air_weight: f64 = 1.0,
+        /// v_thr [m/s] (1.0).
+        air_v_thr: f64 = 1.0,
+        /// Command curriculum: sagittal sectors and yaw range by β(k) (omni,
+        /// Sec. III-D); the growing speed range (forward, tab:impl_pdw).
+        command_curriculum: bool = false,
+        /// Forward study: v_x* range at the start [m/s] ((0, 0.5)).
+        speed_range_init: [f64; 2] = [0.0, 0.5],
+        /// Forward study: v_x* range it grows to [m/s] ((0, 2.0)).
+        speed_range_final: [f64; 2] = [0.0, 2.0],
+        /// Growth of each end per qualifying curriculum episode [m/s] (0.1).
+        speed_step: f64 = 0.1,
+        /// A curriculum episode qualifies when the mean linear-velocity tracking kernel over it exceeds this (0.6).
+        speed_tracking_threshold: f64 = 0.6,
+        /// Adversarial motion prior (Sec. III-E).
+        amp: bool = false,
+        /// Weight of r^task in the AMP mix (0.9).
+        amp_task_weight: f64 = 0.9,
+        /// Weight of r^AMP (0.1).
+        amp_style_weight: f64 = 0.1,
+        /// "lstm" (Sec. IV-B) or "mlp" (App. app:arch).
+        policy: PolicyKind = PolicyKind::Lstm,
+    }
+}
+
+settings! {
+    /// Sizes of a run. Defaults: the paper's (tab:impl_sim, tab:impl_ppo).
+    pub struct Scale {
+        /// Built-in robot: g1_29dof, g1_12dof, g1_sagittal.
+        robot: String = "g1_29dof".into(),
+        /// Parallel environments (1024).
+        envs: usize = 1024,
+        /// PPO updates (15,000).
+        updates: u64 = 15_000,
+        /// Steps per environment per update (24).
+        steps_per_env: usize = 24,
+        /// PPO epochs per update (5).
+        epochs: usize = 5,
+        /// Minibatches per epoch (4).
+        minibatches: usize = 4,
+        /// Initial learning rate (1e-3, KL-adaptive).
+        learning_rate: f64 = 1e-3,
+        /// Running observation normalisation (off in the paper's G1 setup).
+        normalize_obs: bool = false,
+        /// Train every condition with this architecture instead of its own
+        /// ("" keeps the condition's).
+        policy_override: String = String::new(),
+        /// MLP hidden sizes ([512, 256, 128]).
+        mlp_hidden: Vec<usize> = vec![512, 256, 128],
+        /// LSTM size (256).
+        lstm_hidden: usize = 256,
+        /// MLP head after the LSTM ([256, 128]).
+        lstm_head: Vec<usize> = vec![256, 128],
+        /// Control steps stacked in the observation (5).
+        history: usize = 5,
+        /// Episode length [s] (20).
+        episode_seconds: f64 = 20.0,
+        /// Write a checkpoint every this many updates.
+        checkpoint_every: u64 = 100,
+        /// Domain randomisation of tab:impl_sim during training.
+        randomize: bool = true,
+    }
+}
+
+impl Condition {
+    /// Checks ranges; `at` names the table (e.g. `experiments/forward.toml: condition.flat`).
+    pub fn validate(&self, at: &str) -> Result<(), LocoError> {
+        let bad = |key: &str, problem: String| LocoError::Spec {
+            at: at.to_string(),
+            key: key.to_string(),
+            problem,
+        };
+        let finite_nonneg = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must be a finite number ≥ 0, got {v}")))
+            }
+        };
+        for (k, v) in [
+            ("theta_init_deg", self.theta_init_deg),
+            ("theta_back_deg", self.theta_back_deg),
+            ("k_w", self.k_w),
+            ("k_t", self.k_t),
+            ("k_final", self.k_final),
+            ("vb_weight", self.vb_weight),
+            ("vb_v_min", self.vb_v_min),
+            ("vb_cap", self.vb_cap),
+            ("pw_weight", self.pw_weight),
+            ("air_weight", self.air_weight),
+            ("air_v_thr", self.air_v_thr),
+            ("speed_step", self.speed_step),
+            ("speed_tracking_threshold", self.speed_tracking_threshold),
+            ("amp_task_weight", self.amp_task_weight),
+            ("amp_style_weight", self.amp_style_weight),
+        ] {
+            finite_nonneg(k, v)?;
+        }
+        if self.theta_init_deg >= 90.0 || self.theta_back_deg >= 90.0 {
+            return Err(bad("theta_init_deg", "tilts must be below 90°".into()));
+        }
+        if self.k_t < self.k_w {
+            return Err(bad(
+                "k_t",
+                format!("must be ≥ k_w ({}), got {}", self.k_w, self.k_t),
+            ));
+        }
+        if self.k_final < self.k_t {
+            return Err(bad(
+                "k_final",
+                format!("must be ≥ k_t ({}), got {}", self.k_t, self.k_final),
+            ));
+        }
+        for (k, r) in [
+            ("speed_range_init", self.speed_range_init),
+            ("speed_range_final", self.speed_range_final),
+        ] {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]) {
+                return Err(bad(
+                    k,
+                    format!("must be [low, high] with low ≤ high, got {r:?}"),
+                ));
+            }
+        }
+        let (i, f) = (self.speed_range_init, self.speed_range_final);
+        if f[0] > i[0] || f[1] < i[1] {
+            return Err(bad(
+                "speed_range_final",
+                format!("must contain speed_range_init {i:?}, got {f:?}"),
+            ));
+        }
+        if self.speed_tracking_threshold > 1.0 {
+            return Err(bad(
+                "speed_tracking_threshold",
+                "is a mean tracking kernel, in [0, 1]".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Scale {
+    /// Checks ranges; `at` names the table.
+    pub fn validate(&self, at: &str) -> Result<(), LocoError> {
+        let bad = |key: &str, problem: String| LocoError::Spec {
+            at: at.to_string(),
+            key: key.to_string(),
+            problem,
+        };
+        if sim::Robot::by_name(&self.robot).is_err() {
+            return Err(bad(
+                "robot",
+                format!(
+                    "unknown robot `{}` (built in: g1_29dof, g1_12dof, g1_sagittal)",
+                    self.robot
+                ),
+            ));
+        }
+        for (k, v) in [
+            ("envs", self.envs as u64),
+            ("updates", self.updates),
+            ("steps_per_env", self.steps_per_env as u64),
+            ("epochs", self.epochs as u64),
+            ("minibatches", self.minibatches as u64),
+            ("history", self.history as u64),
+            ("checkpoint_every", self.checkpoint_every),
+            ("lstm_hidden", self.lstm_hidden as u64),
+        ] {
+            if v == 0 {
+                return Err(bad(k, "must be at least 1".into()));
+            }
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(bad(
+                "learning_rate",
+                format!("must be positive, got {}", self.learning_rate),
+            ));
+        }
+        if !(self.episode_seconds > 0.0 && self.episode_seconds.is_finite()) {
+            return Err(bad("episode_seconds", "must be positive".into()));
+        }
+        if !matches!(self.policy_override.as_str(), "" | "mlp" | "lstm") {
+            return Err(bad(
+                "policy_override",
+                format!(
+                    "must be \"\", \"mlp\" or \"lstm\", got {:?}",
+                    self.policy_override
+                ),
+            ));
+        }
+        if self.mlp_hidden.contains(&0) || self.lstm_head.contains(&0) {
+            return Err(bad("mlp_hidden", "layer sizes must be positive".into()));
+        }
+        Ok(())
+    }
+
+    /// The network a condition trains at this scale.
+    pub fn arch(&self, policy: PolicyKind) -> rl::Arch {
+        let kind = match self.policy_override.as_str() {
+            "mlp" => PolicyKind::Mlp,
+            "lstm" => PolicyKind::Lstm,
+            _ => policy,
+        };
+        match kind {
+            PolicyKind::Mlp => rl::Arch::Mlp {
+                hidden: self.mlp_hidden.clone(),
+            },
+            PolicyKind::Lstm => rl::Arch::Lstm {
+                hidden: self.lstm_hidden,
+                head: self.lstm_head.clone(),
+            },
+        }
+    }
+}
+
+/// A parsed study file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Study {
+    /// Short name (`forward`, `omni`, …).
+    pub name: String,
+    /// One line on what it tests.
+    pub title: String,
+    /// Seeds every condition is trained with.
+    pub seeds: Vec<u64>,
+    /// Conditions in file order: (id, condition).
+    pub conditions: Vec<(String, Condition)>,
+    /// Scales by name (`paper`, `laptop`, `smoke`).
+    pub scales: BTreeMap<String, Scale>,
+}
+
+/// The top-level keys of a study file.
+const STUDY_KEYS: &[&str] = &["name", "title", "seeds", "defaults", "condition", "scale"];
+
+fn spec_err(at: &str, key: &str, problem: impl Into<String>) -> LocoError {
+    LocoError::Spec {
+        at: at.to_string(),
+        key: key.to_string(),
+        problem: problem.into(),
+    }
+}
+
+/// Applies every key of `table` to `target` through `set`, naming `at.key` on error.
+fn apply_table(
+    table: &toml::Table,
+    at: &str,
+    keys: &[&str],
+    mut set: impl FnMut(&str, toml::Value) -> Result<bool, String>,
+) -> Result<(), LocoError> {
+    for (k, v) in table {
+        match set(k, v.clone()) {
+            Ok(true) => {}
+            Ok(false) => {
+                return Err(spec_err(
+                    at,
+                    k,
+                    format!("unknown key (known: {})", keys.join(", ")),
+                ));
+            }
+            Err(e) => return Err(spec_err(at, k, e)),
+        }
+    }
+    Ok(())
+}
+
+fn sub_table<'a>(v: &'a toml::Value, at: &str, key: &str) -> Result<&'a toml::Table, LocoError> {
+    v.as_table()
+        .ok_or_else(|| spec_err(at, key, "must be a table"))
+}
+
+impl Study {
+    /// Parses study source text; `origin` (usually the file name) prefixes every error.
+    pub fn parse(source: &str, origin: &str) -> Result<Study, LocoError> {
+        let doc: toml::Table = source
+            .parse()
+            .map_err(|e: toml::de::Error| LocoError::Spec {
+                at: origin.to_string(),
+                key: String::new(),
+                problem: format!("not valid TOML: {e}"),
+            })?;
+        for k in doc.keys() {
+            if !STUDY_KEYS.contains(&k.as_str()) {
+                return Err(spec_err(
+                    origin,
+                    k,
+                    format!("unknown key (known: {})", STUDY_KEYS.join(", ")),
+                ));
+            }
+        }
+        let string = |key: &str| -> Result<String, LocoError> {
+            match doc.get(key) {
+                Some(toml::Value::String(s)) if !s.is_empty() => Ok(s.clone()),
+                Some(_) => Err(spec_err(origin, key, "must be a non-empty string")),
+                None => Err(spec_err(origin, key, "is missing")),
+            }
+        };
+        let name = string("name")?;
+        let title = string("title")?;
+        let seeds: Vec<u64> = match doc.get("seeds") {
+            Some(v) => Vec::<u64>::deserialize(v.clone())
+                .map_err(|e| spec_err(origin, "seeds", e.to_string()))?,
+            None => return Err(spec_err(origin, "seeds", "is missing")),
+        };
+        if seeds.is_empty() {
+            return Err(spec_err(origin, "seeds", "must list at least one seed"));
+        }
+        let mut sorted = seeds.clone();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            return Err(spec_err(origin, "seeds", "lists a seed twice"));
+        }
+        let defaults = match doc.get("defaults") {
+            Some(v) => sub_table(v, origin, "defaults")?.clone(),
+            None => toml::Table::new(),
+        };
+        let mut base = Condition::default();
+        let at_defaults = format!("{origin}: defaults");
+        apply_table(&defaults, &at_defaults, Condition::KEYS, |k, v| {
+            base.set(k, v)
+        })?;
+        let conds = match doc.get("condition") {
+            Some(v) => sub_table(v, origin, "condition")?,
+            None => {
+                return Err(spec_err(
+                    origin,
+                    "condition",
+                    "is missing: a study needs conditions",
+                ));
+            }
+        };
+        let mut conditions = Vec::new();
+        for (id, v) in conds {
+            check_id(id).map_err(|p| spec_err(origin, &format!("condition.{id}"), p))?;
+            let at = format!("{origin}: condition.{id}");
+            let t = sub_table(v, origin, &format!("condition.{id}"))?;
+            let mut c = base.clone();
+            apply_table(t, &at, Condition::KEYS, |k, v| c.set(k, v))?;
+            if c.label.is_empty() {
+                c.label = id.clone();
+            }
+            c.validate(&at)?;
+            conditions.push((id.clone(), c));
+        }
+        if conditions.is_empty() {
+            return Err(spec_err(
+                origin,
+                "condition",
+                "must define at least one condition",
+            ));
+        }
+        let mut scales = BTreeMap::new();
+        let scale_tables = match doc.get("scale") {
+            Some(v) => sub_table(v, origin, "scale")?,
+            None => {
+                return Err(spec_err(
+                    origin,
+                    "scale",
+                    "is missing: name at least one scale",
+                ));
+            }
+        };
+        for (id, v) in scale_tables {
+            check_id(id).map_err(|p| spec_err(origin, &format!("scale.{id}"), p))?;
+            let at = format!("{origin}: scale.{id}");
+            let t = sub_table(v, origin, &format!("scale.{id}"))?;
+            let mut s = Scale::default();
+            apply_table(t, &at, Scale::KEYS, |k, v| s.set(k, v))?;
+            s.validate(&at)?;
+            scales.insert(id.clone(), s);
+        }
+        Ok(Study {
+            name,
+            title,
+            seeds,
+            conditions,
+            scales,
+        })
+    }
+
+    /// Reads and parses a study file.
+    pub fn load(path: &Path) -> Result<Study, LocoError> {
+        let origin = path.display().to_string();
+        let source = std::fs::read_to_string(path).map_err(|e| LocoError::Io {
+            path: origin.clone(),
+            source: e,
+        })?;
+        Study::parse(&source, &origin)
+    }
+
+    /// The condition with id `id`.
+    pub fn condition(&self, id: &str) -> Result<&Condition, LocoError> {
+        self.conditions
+            .iter()
+            .find(|(c, _)| c == id)
+            .map(|(_, c)| c)
+            .ok_or_else(|| {
+                let known: Vec<&str> = self.conditions.iter().map(|(c, _)| c.as_str()).collect();
+                spec_err(
+                    &format!("study {}", self.name),
+                    "condition",
+                    format!("no condition `{id}` (known: {})", known.join(", ")),
+                )
+            })
+    }
+
+    /// The scale named `name`.
+    pub fn scale(&self, name: &str) -> Result<&Scale, LocoError> {
+        self.scales.get(name).ok_or_else(|| {
+            let known: Vec<&str> = self.scales.keys().map(String::as_str).collect();
+            spec_err(
+                &format!("study {}", self.name),
+                "scale",
+                format!("no scale `{name}` (known: {})", known.join(", ")),
+            )
+        })
+    }
+}
+
+fn check_id(id: &str) -> Result<(), String> {
+    if !id.is_empty()
+        && id
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_')
+    {
+        Ok(())
+    } else {
+        Err("ids use lowercase letters, digits, '-' and '_'".into())
+    }
+}
+
+/// Parses `KEY=VALUE`; VALUE is read as TOML (`true`, `40`, `[0, 1]`,
+/// `"mlp"`), and as a bare string if it is not valid TOML.
+pub fn parse_assignment(s: &str) -> Result<(String, toml::Value), LocoError> {
+    let Some((k, v)) = s.split_once('=') else {
+        return Err(spec_err("--set", s, "expected KEY=VALUE"));
+    };
+    let k = k.trim().to_string();
+    let v = v.trim();
+    let value = match format!("v = {v}").parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(v.into())),
+        Err(_) => toml::Value::String(v.into()),
+    };
+    Ok((k, value))
+}
+
+/// Applies `--set KEY=VALUE` overrides: a key of the condition or of the
+/// scale (no key is both). Unknown keys and bad values are errors.
+pub fn apply_overrides(
+    condition: &mut Condition,
+    scale: &mut Scale,
+    sets: &[String],
+) -> Result<(), LocoError> {
+    for s in sets {
+        let (k, v) = parse_assignment(s)?;
+        let done = condition
+            .set(&k, v.clone())
+            .map_err(|e| spec_err("--set", &k, e))?
+            || scale.set(&k, v).map_err(|e| spec_err("--set", &k, e))?;
+        if !done {
+            return Err(spec_err(
+                "--set",
+                &k,
+                format!(
+                    "unknown key (condition: {}; scale: {})",
+                    Condition::KEYS.join(", "),
+                    Scale::KEYS.join(", ")
+                ),
+            ));
+        }
+    }
+    condition.validate("--set")?;
+    scale.validate("--set")?;
+    Ok(())
+}

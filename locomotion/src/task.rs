@@ -1,0 +1,776 @@
+//! The velocity-tracking task on a batch of simulated G1s, as the trainer
+//! sees it (an [`rl::VecEnv`]): observations (Sec. IV-B), joint-position
+//! actions about the default pose, the reward of [`crate::reward`], the
+//! tilted-gravity field and command curriculum of Sec. III-B/D, and the
+//! terminations. It also keeps what the training log and the evaluation
+//! report: per-term reward sums, step events, and one summary per episode.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rl::history::HistoryStack;
+use rl::{StepOutput, VecEnv};
+use serde::{Deserialize, Serialize};
+use sim::{Batch, Randomization, Robot, RootMode, SimConfig, tilted_gravity};
+
+use crate::command::{Command, CommandContext, sample};
+use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coefficient};
+use crate::error::{LocoError, Result};
+use crate::reward::{self, JointGroup, NUM_TERMS, PdwSettings, StepState};
+use crate::spec::{CommandSet, Condition, VbCap};
+
+/// Action scale about the default pose (tab:impl_sim: 0.25).
+pub const ACTION_SCALE: f32 = 0.25;
+/// Robot mass used in every cost of transport (Sec. IV-A: 33.34 kg).
+pub const COT_MASS: f64 = 33.34;
+/// Base tilt from upright beyond which an episode terminates [rad].
+pub const MAX_TILT: f64 = 1.0;
+/// g [m/s²] of the evaluation metrics (Sec. IV-D).
+pub const G: f64 = 9.81;
+
+/// How an environment batch is set up.
+#[derive(Clone, Debug)]
+pub struct TaskOptions {
+    /// Environments.
+    pub envs: usize,
+    /// Seed of the batch (randomisation, commands).
+    pub seed: u64,
+    /// Worker threads stepping the simulator.
+    pub threads: usize,
+    /// Control steps stacked in the observation.
+    pub history: usize,
+    /// Episode length [s].
+    pub episode_seconds: f64,
+    /// Training-time guidance (tilt, PDW terms, command curriculum). Off for
+    /// evaluation, which is under nominal dynamics (Sec. IV-D).
+    pub guidance: bool,
+    /// Hold this command for whole episodes (evaluation); otherwise sample.
+    pub fixed_command: Option<[f64; 3]>,
+    /// Domain randomisation.
+    pub randomization: Randomization,
+}
+
+/// One finished episode, as the evaluation reports it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    /// Environment index.
+    pub env: usize,
+    /// Control steps T.
+    pub steps: u32,
+    /// Ended in a terminal state (fell) rather than at the time limit.
+    pub terminated: bool,
+    /// Command at the episode's start (v_x*, v_y*, ω_z*).
+    pub command: [f64; 3],
+    /// Planar displacement of the base, start to end [m].
+    pub distance: f64,
+    /// Realised mean speed d / (T Δt) [m/s].
+    pub mean_speed: f64,
+    /// (1/T) Σ |v_x − v_x*| (sagittal form) [m/s].
+    pub tracking_error_x: f64,
+    /// (1/T) Σ ‖v_xy − c_v‖ (planar form) [m/s].
+    pub tracking_error_xy: f64,
+    /// W⁺ [J]: Σ_t Σ_j [τ q̇]₊ Δt, per joint before summing.
+    pub work_pos: f64,
+    /// W⁻ [J]: Σ_t Σ_j |min(τ q̇, 0)| Δt.
+    pub work_neg: f64,
+    /// Air-to-contact transitions of either foot.
+    pub step_events: u32,
+    /// Mean stance duration per foot (left, right) [s]: stances are maximal
+    /// runs of vertical ankle contact, those cut by the episode's ends included;
+    /// 0 for a foot that never touched down.
+    pub stance_mean: [f64; 2],
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Mean linear-velocity tracking kernel over the full episode length.
+    pub tracking_kernel: f64,
+}
+
+impl EpisodeSummary {
+    /// CoT = (W⁺ + W⁻) / (m g d) (Sec. IV-D), None under 0.5 m.
+    pub fn cot(&self) -> Option<f64> {
+        (self.distance >= 0.5)
+            .then(|| (self.work_pos + self.work_neg) / (COT_MASS * G * self.distance))
+    }
+
+    /// CoT⁺ and CoT⁻.
+    pub fn cot_split(&self) -> Option<(f64, f64)> {
+        (self.distance >= 0.5).then(|| {
+            let d = COT_MASS * G * self.distance;
+            (self.work_pos / d, self.work_neg / d)
+        })
+    }
+
+    /// Gait symmetry min(T̄_L, T̄_R) / max(T̄_L, T̄_R) (Sec. IV-D); None
+    /// when neither foot ever touched down.
+    pub fn gait_symmetry(&self) -> Option<f64> {
+        let [l, r] = self.stance_mean;
+        (l.max(r) > 0.0).then(|| l.min(r) / l.max(r))
+    }
+}
+
+/// What one PPO update's rollout did, for the training log.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RolloutStats {
+    /// Environment steps.
+    pub steps: u64,
+    /// Mean per-step contribution of each reward term (weighted, × Δt).
+    pub terms: std::collections::BTreeMap<String, f64>,
+    /// Episodes that ended.
+    pub episodes: u64,
+    /// Their mean length [control steps].
+    pub episode_length: Option<f64>,
+    /// Their mean step events.
+    pub step_events: Option<f64>,
+    /// Fraction of them with at least five step events.
+    pub fraction_five_steps: Option<f64>,
+    /// Fraction of them that fell.
+    pub fall_fraction: Option<f64>,
+}
+
+#[derive(Clone, Debug)]
+struct EnvState {
+    cmd: Command,
+    start_cmd: [f64; 3],
+    action: Vec<f32>,
+    action_prev: Vec<f32>,
+    qd_prev: Vec<f32>,
+    steps: u32,
+    ret: f64,
+    f1_sum: f64,
+    step_events: u32,
+    contact_prev: [bool; 2],
+    stance_len: [u32; 2],
+    stance_sum: [f64; 2],
+    stance_count: [u32; 2],
+    start_xy: [f64; 2],
+    err_x: f64,
+    err_xy: f64,
+    work_pos: f64,
+    work_neg: f64,
+    rng: ChaCha8Rng,
+}
+
+/// Serialisable curriculum state, for checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurriculumState {
+    /// The forward study's current v_x* range.
+    pub speed_range: [f64; 2],
+}
+
+/// The locomotion task over a batch of environments.
+pub struct LocomotionEnv {
+    batch: Batch,
+    condition: Condition,
+    schedule: Schedule,
+    opts: TaskOptions,
+    beta: f64,
+    sigma: f64,
+    theta: f64,
+    k: f64,
+    speed_range: [f64; 2],
+    nj: usize,
+    dt: f64,
+    episode_steps: u32,
+    q_default: Vec<f32>,
+    limits: Vec<(f32, f32)>,
+    groups: Vec<JointGroup>,
+    contact_exempt: Vec<bool>,
+    terminal_bodies: Vec<usize>,
+    envs: Vec<EnvState>,
+    actor: HistoryStack,
+    critic: HistoryStack,
+    obs_step: usize,
+    term_sums: [f64; NUM_TERMS],
+    stats_steps: u64,
+    window_f1: f64,
+    window_steps: u64,
+    finished: Vec<EpisodeSummary>,
+    scratch_targets: Vec<f32>,
+}
+
+fn f64x3(v: [f32; 3]) -> [f64; 3] {
+    [v[0] as f64, v[1] as f64, v[2] as f64]
+}
+
+/// Nominal gravity direction (0, 0, −1) in the body frame of quaternion (x, y, z, w).
+fn nominal_gravity_body(q: [f32; 4]) -> [f64; 3] {
+    let [x, y, z, w] = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
+    // Third row of R(q) is R^T e_z; the body-frame image of −e_z is −(R^T e_z).
+    [
+        -(2.0 * (x * z - w * y)),
+        -(2.0 * (y * z + w * x)),
+        -(1.0 - 2.0 * (x * x + y * y)),
+    ]
+}
+
+impl LocomotionEnv {
+    /// A batch of `opts.envs` environments of `robot` training `condition`.
+    pub fn new(robot: &Robot, condition: &Condition, opts: TaskOptions) -> Result<Self> {
+        if condition.amp {
+            return Err(LocoError::Unsupported(
+                "condition.amp: the adversarial motion prior is not implemented yet; \
+                 train this condition with amp = false or wait for the AMP issue"
+                    .into(),
+            ));
+        }
+        if opts.history == 0 {
+            return Err(LocoError::Spec {
+                at: "task".into(),
+                key: "history".into(),
+                problem: "must be at least 1".into(),
+            });
+        }
+        let config = SimConfig::default();
+        let dt = config.control_dt() as f64;
+        let batch = Batch::new(
+            robot,
+            config,
+            opts.randomization.clone(),
+            opts.envs,
+            opts.seed,
+            opts.threads,
+        )?;
+        let model = batch.model();
+        if model.feet.len() != 2 {
+            return Err(LocoError::Unsupported(format!(
+                "robot {}: the task needs exactly two feet, it has {}",
+                model.name,
+                model.feet.len()
+            )));
+        }
+        let nj = model.actuators.len();
+        let q_default: Vec<f32> = model.actuators.iter().map(|a| a.default_q as f32).collect();
+        let limits = model
+            .actuators
+            .iter()
+            .map(|a| (a.limits.0 as f32, a.limits.1 as f32))
+            .collect();
+        let groups = model
+            .actuators
+            .iter()
+            .map(|a| JointGroup::of(&a.name))
+            .collect();
+        // Term 14 sums over every body except the ankles.
+        let contact_exempt = model
+            .bodies
+            .iter()
+            .map(|b| b.name.contains("ankle"))
+            .collect();
+        // Falling: the pelvis or the torso touches the floor.
+        let terminal_bodies = model
+            .bodies
+            .iter()
+            .enumerate()
+            .filter(|(i, b)| *i == 0 || b.name == "torso_link")
+            .map(|(i, _)| i)
+            .collect();
+        let obs_step = 9 + 3 * nj;
+        let episode_steps = (opts.episode_seconds / dt).round().max(1.0) as u32;
+        let schedule = Schedule {
+            k_w: condition.k_w,
+            k_t: condition.k_t,
+            k_final: condition.k_final,
+        };
+        let speed_range = if condition.command_curriculum {
+            condition.speed_range_init
+        } else {
+            condition.speed_range_final
+        };
+        let n = opts.envs;
+        let envs = (0..n)
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+                // Commands draw from their own stream per environment.
+                rng.set_stream(1_000_000 + i as u64);
+                EnvState {
+                    cmd: Command::start([0.0; 3]),
+                    start_cmd: [0.0; 3],
+                    action: vec![0.0; nj],
+                    action_prev: vec![0.0; nj],
+                    qd_prev: vec![0.0; nj],
+                    steps: 0,
+                    ret: 0.0,
+                    f1_sum: 0.0,
+                    step_events: 0,
+                    contact_prev: [true; 2],
+                    stance_len: [0; 2],
+                    stance_sum: [0.0; 2],
+                    stance_count: [0; 2],
+                    start_xy: [0.0; 2],
+                    err_x: 0.0,
+                    err_xy: 0.0,
+                    work_pos: 0.0,
+                    work_neg: 0.0,
+                    rng,
+                }
+            })
+            .collect();
+        let mut env = LocomotionEnv {
+            batch,
+            condition: condition.clone(),
+            schedule,
+            beta: 0.0,
+            sigma: 1.0,
+            theta: 0.0,
+            k: 0.0,
+            speed_range,
+            nj,
+            dt,
+            episode_steps,
+            q_default,
+            limits,
+            groups,
+            contact_exempt,
+            terminal_bodies,
+            envs,
+            actor: HistoryStack::new(n, obs_step, opts.history),
+            critic: HistoryStack::new(n, obs_step + 3, opts.history),
+            obs_step,
+            term_sums: [0.0; NUM_TERMS],
+            stats_steps: 0,
+            window_f1: 0.0,
+            window_steps: 0,
+            finished: Vec::new(),
+            scratch_targets: vec![0.0; n * nj],
+            opts,
+        };
+        env.set_progress(0.0);
+        for i in 0..n {
+            env.begin_episode(i);
+        }
+        Ok(env)
+    }
+
+    /// Sets the curriculum counter k [episodes]: β, σ and θ follow (Sec. III-B).
+    ///
+    /// Each time k passes a whole curriculum episode, the forward study's
+    /// speed range is checked: if the mean linear-velocity tracking kernel
+    /// over every environment step since the last check exceeds the
+    /// threshold (0.6), the episode qualifies and the range widens by
+    /// ±0.1 m/s, up to its final value (tab:impl_pdw note; legged_gym's
+    /// command curriculum, evaluated once per episode length).
+    pub fn set_progress(&mut self, k: f64) {
+        if k.floor() > self.k.floor() {
+            self.check_speed_range();
+        }
+        self.k = k;
+        self.beta = self.schedule.beta(k);
+        self.sigma = self.schedule.sigma(k);
+        self.theta = if self.condition.tilt {
+            theta(
+                self.condition.theta_init_deg.to_radians(),
+                self.sigma,
+                self.condition.permanent_tilt,
+            )
+        } else {
+            0.0
+        };
+    }
+
+    fn check_speed_range(&mut self) {
+        let c = &self.condition;
+        if c.commands == CommandSet::Forward
+            && c.command_curriculum
+            && self.opts.guidance
+            && self.window_steps > 0
+            && self.window_f1 / self.window_steps as f64 > c.speed_tracking_threshold
+        {
+            let fin = c.speed_range_final;
+            self.speed_range[0] = (self.speed_range[0] - c.speed_step).max(fin[0]);
+            self.speed_range[1] = (self.speed_range[1] + c.speed_step).min(fin[1]);
+        }
+        self.window_f1 = 0.0;
+        self.window_steps = 0;
+    }
+
+    /// (k, β, σ, θ [rad]) in force.
+    pub fn progress(&self) -> (f64, f64, f64, f64) {
+        (self.k, self.beta, self.sigma, self.theta)
+    }
+
+    /// The forward study's current v_x* range.
+    pub fn curriculum_state(&self) -> CurriculumState {
+        CurriculumState {
+            speed_range: self.speed_range,
+        }
+    }
+
+    /// Restores the curriculum state of a checkpoint.
+    pub fn restore_curriculum(&mut self, s: &CurriculumState) {
+        self.speed_range = s.speed_range;
+    }
+
+    /// The simulated batch (read-only: gravity fields, frames).
+    pub fn sim(&self) -> &Batch {
+        &self.batch
+    }
+
+    /// Environment `i`'s current command (v_x*, v_y*, ω_z*).
+    pub fn command(&self, i: usize) -> [f64; 3] {
+        self.envs[i].cmd.current
+    }
+
+    /// Control steps per episode.
+    pub fn episode_steps(&self) -> u32 {
+        self.episode_steps
+    }
+
+    /// Number of environments.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Whether there are no environments (never, by construction).
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    /// Episodes finished since the last call, oldest first.
+    pub fn take_finished(&mut self) -> Vec<EpisodeSummary> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// The rollout statistics since the last call (and resets them).
+    pub fn take_stats(&mut self, finished: &[EpisodeSummary]) -> RolloutStats {
+        let names = reward::term_names();
+        let steps = self.stats_steps.max(1) as f64;
+        let terms = names
+            .iter()
+            .zip(&self.term_sums)
+            .map(|(n, s)| (n.to_string(), s / steps))
+            .collect();
+        let m = finished.len();
+        let mean = |f: &dyn Fn(&EpisodeSummary) -> f64| {
+            (m > 0).then(|| finished.iter().map(f).sum::<f64>() / m as f64)
+        };
+        let out = RolloutStats {
+            steps: self.stats_steps,
+            terms,
+            episodes: m as u64,
+            episode_length: mean(&|e| e.steps as f64),
+            step_events: mean(&|e| e.step_events as f64),
+            fraction_five_steps: mean(&|e| if e.step_events >= 5 { 1.0 } else { 0.0 }),
+            fall_fraction: mean(&|e| if e.terminated { 1.0 } else { 0.0 }),
+        };
+        self.term_sums = [0.0; NUM_TERMS];
+        self.stats_steps = 0;
+        out
+    }
+
+    fn command_context(&self) -> CommandContext {
+        CommandContext {
+            set: self.condition.commands,
+            curriculum: self.condition.command_curriculum && self.opts.guidance,
+            beta: if self.opts.guidance { self.beta } else { 1.0 },
+            speed_range: self.speed_range,
+        }
+    }
+
+    fn new_target(&mut self, i: usize) -> [f64; 3] {
+        if let Some(c) = self.opts.fixed_command {
+            return c;
+        }
+        let ctx = self.command_context();
+        sample(&mut self.envs[i].rng, &ctx)
+    }
+
+    /// Starts environment `i`'s episode (after `Env::reset`): command,
+    /// accumulators, and a history filled with the first observation.
+    fn begin_episode(&mut self, i: usize) {
+        let target = self.new_target(i);
+        let frame = self.batch.env(i).frame();
+        let xy = [frame.base_pos[0] as f64, frame.base_pos[1] as f64];
+        let qd = frame.qd.clone();
+        let e = &mut self.envs[i];
+        e.cmd = Command::start(target);
+        e.start_cmd = target;
+        e.action.fill(0.0);
+        e.action_prev.fill(0.0);
+        e.qd_prev.copy_from_slice(&qd);
+        e.steps = 0;
+        e.ret = 0.0;
+        e.f1_sum = 0.0;
+        e.step_events = 0;
+        e.contact_prev = [true; 2];
+        e.stance_len = [0; 2];
+        e.stance_sum = [0.0; 2];
+        e.stance_count = [0; 2];
+        e.start_xy = xy;
+        e.err_x = 0.0;
+        e.err_xy = 0.0;
+        e.work_pos = 0.0;
+        e.work_neg = 0.0;
+        let (o, c) = self.observation(i);
+        self.actor.reset(i, &o);
+        self.critic.reset(i, &c);
+    }
+
+    /// One control step's observation of env `i`: actor (96 for 29 DoF) and critic (+3).
+    fn observation(&self, i: usize) -> (Vec<f32>, Vec<f32>) {
+        let f = self.batch.env(i).frame();
+        let e = &self.envs[i];
+        let mut o = Vec::with_capacity(self.obs_step + 3);
+        o.extend_from_slice(&f.ang_vel_body);
+        // Projected gravity from g̃ (Sec. III-B): the sim reports it so.
+        o.extend_from_slice(&f.projected_gravity);
+        o.extend(e.cmd.current.iter().map(|x| *x as f32));
+        o.extend(f.q.iter().zip(&self.q_default).map(|(q, d)| q - d));
+        o.extend_from_slice(&f.qd);
+        o.extend_from_slice(&e.action);
+        let mut c = o.clone();
+        c.extend_from_slice(&f.lin_vel_body);
+        (o, c)
+    }
+
+    fn gravity_for(&self, i: usize) -> [f64; 3] {
+        if !(self.opts.guidance && self.condition.tilt) || self.theta == 0.0 {
+            return [0.0, 0.0, -sim::env::G as f64];
+        }
+        let c = self.envs[i].cmd.current;
+        let u = sagittal_alignment(c[0], c[1]);
+        let a = tilt_coefficient(
+            u,
+            self.condition.theta_init_deg.to_radians(),
+            self.condition.theta_back_deg.to_radians(),
+        );
+        let th = theta_eff(self.theta, a);
+        let yaw = self.batch.env(i).frame().base_yaw;
+        tilted_gravity(th as f32, [yaw.cos(), yaw.sin()])
+    }
+
+    fn pdw_settings(&self) -> PdwSettings {
+        let c = &self.condition;
+        let on = self.opts.guidance;
+        PdwSettings {
+            sigma: self.sigma,
+            pw_weight: if on && c.positive_work {
+                c.pw_weight
+            } else {
+                0.0
+            },
+            vb_weight: if on && c.velocity_band {
+                c.vb_weight
+            } else {
+                0.0
+            },
+            vb_v_min: c.vb_v_min,
+            vb_cap: c.vb_cap,
+            vb_cap_relative: c.vb_cap_kind == VbCap::Relative,
+            air_weight: if on && c.bilateral_flight {
+                c.air_weight
+            } else {
+                0.0
+            },
+            air_v_thr: c.air_v_thr,
+        }
+    }
+}
+
+impl VecEnv for LocomotionEnv {
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.actor.stacked_dim()
+    }
+
+    fn critic_obs_dim(&self) -> usize {
+        self.critic.stacked_dim()
+    }
+
+    fn action_dim(&self) -> usize {
+        self.nj
+    }
+
+    fn observe(&self) -> (Vec<f32>, Vec<f32>) {
+        (
+            self.actor.stacked().to_vec(),
+            self.critic.stacked().to_vec(),
+        )
+    }
+
+    fn step(&mut self, actions: &[f32]) -> rl::Result<StepOutput> {
+        self.step_task(actions)
+            .map_err(|e| rl::RlError::Env(e.to_string()))
+    }
+}
+
+impl LocomotionEnv {
+    fn step_task(&mut self, actions: &[f32]) -> Result<StepOutput> {
+        let (n, nj) = (self.envs.len(), self.nj);
+        if actions.len() != n * nj {
+            return Err(LocoError::Spec {
+                at: "task".into(),
+                key: "actions".into(),
+                problem: format!(
+                    "expected {} values ({n} envs × {nj}), got {}",
+                    n * nj,
+                    actions.len()
+                ),
+            });
+        }
+        for i in 0..n {
+            let a = &actions[i * nj..(i + 1) * nj];
+            let e = &mut self.envs[i];
+            std::mem::swap(&mut e.action_prev, &mut e.action);
+            e.action.copy_from_slice(a);
+            let targets = &mut self.scratch_targets[i * nj..(i + 1) * nj];
+            for ((t, q0), x) in targets.iter_mut().zip(&self.q_default).zip(a) {
+                *t = q0 + ACTION_SCALE * x;
+            }
+            let g = self.gravity_for(i);
+            self.batch.set_gravity(i, g);
+        }
+        self.batch.step(&self.scratch_targets)?;
+        let pdw = self.pdw_settings();
+        let mut out = StepOutput {
+            obs: Vec::new(),
+            critic_obs: Vec::new(),
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            episode_returns: vec![None; n],
+        };
+        let mut body_force = Vec::new();
+        for i in 0..n {
+            let frame = self.batch.env(i).frame();
+            let tilt_cos = -nominal_gravity_body(frame.base_quat)[2];
+            let fell = self.terminal_bodies.iter().any(|b| frame.body_on_floor[*b])
+                || tilt_cos < MAX_TILT.cos();
+            body_force.clear();
+            body_force.extend(
+                frame
+                    .body_contact_force
+                    .iter()
+                    .map(|f| ((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) as f64).sqrt()),
+            );
+            let e = &self.envs[i];
+            let feet = [frame.foot_contact[0], frame.foot_contact[1]];
+            let state = StepState {
+                cmd: e.cmd.current,
+                lin_vel_yaw: f64x3(frame.lin_vel_yaw),
+                ang_vel_body: f64x3(frame.ang_vel_body),
+                yaw_rate: frame.ang_vel_world[2] as f64,
+                gravity_body: nominal_gravity_body(frame.base_quat),
+                q: &frame.q,
+                qd: &frame.qd,
+                qd_prev: &e.qd_prev,
+                tau: &frame.tau,
+                action: &e.action,
+                action_prev: &e.action_prev,
+                q_default: &self.q_default,
+                limits: &self.limits,
+                groups: &self.groups,
+                body_force: &body_force,
+                contact_exempt: &self.contact_exempt,
+                feet_contact: feet,
+                terminated: fell,
+                dt: self.dt,
+            };
+            let base = reward::base_terms(&state);
+            let (r, parts) = reward::reward(&state, &pdw);
+            for (s, p) in self.term_sums.iter_mut().zip(&parts) {
+                *s += p;
+            }
+            let v = frame.lin_vel_yaw;
+            let c = self.envs[i].cmd.current;
+            let err_x = (v[0] as f64 - c[0]).abs();
+            let err_xy = (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]);
+            let wp: f64 = frame.work_pos.iter().map(|x| *x as f64).sum();
+            let wn: f64 = frame.work_neg.iter().map(|x| *x as f64).sum();
+            let qd = frame.qd.clone();
+            let pos = [frame.base_pos[0] as f64, frame.base_pos[1] as f64];
+            let dt = self.dt;
+            let e = &mut self.envs[i];
+            e.qd_prev.copy_from_slice(&qd);
+            e.steps += 1;
+            e.ret += r;
+            e.f1_sum += base[0];
+            self.window_f1 += base[0];
+            e.err_x += err_x;
+            e.err_xy += err_xy;
+            e.work_pos += wp;
+            e.work_neg += wn;
+            for (k, &down) in feet.iter().enumerate() {
+                if down {
+                    if !e.contact_prev[k] {
+                        // A step event: air → contact (Sec. V-C).
+                        e.step_events += 1;
+                    }
+                    e.stance_len[k] += 1;
+                } else if e.stance_len[k] > 0 {
+                    // Lift-off ends a stance (a maximal run of contact).
+                    e.stance_sum[k] += e.stance_len[k] as f64 * dt;
+                    e.stance_count[k] += 1;
+                    e.stance_len[k] = 0;
+                }
+                e.contact_prev[k] = down;
+            }
+            out.rewards[i] = r as f32;
+            let truncated = !fell && e.steps >= self.episode_steps;
+            out.terminated[i] = fell;
+            out.truncated[i] = truncated;
+            if fell || truncated {
+                // A stance still running at the end counts with its length so
+                // far: a foot that never lifts has one stance of the whole episode.
+                for k in 0..2 {
+                    if e.stance_len[k] > 0 {
+                        e.stance_sum[k] += e.stance_len[k] as f64 * dt;
+                        e.stance_count[k] += 1;
+                    }
+                }
+                let d = (pos[0] - e.start_xy[0]).hypot(pos[1] - e.start_xy[1]);
+                let t = e.steps as f64;
+                let mean = |s: f64, c: u32| if c > 0 { s / c as f64 } else { 0.0 };
+                let summary = EpisodeSummary {
+                    env: i,
+                    steps: e.steps,
+                    terminated: fell,
+                    command: e.start_cmd,
+                    distance: d,
+                    mean_speed: d / (t * dt),
+                    tracking_error_x: e.err_x / t,
+                    tracking_error_xy: e.err_xy / t,
+                    work_pos: e.work_pos,
+                    work_neg: e.work_neg,
+                    step_events: e.step_events,
+                    stance_mean: [
+                        mean(e.stance_sum[0], e.stance_count[0]),
+                        mean(e.stance_sum[1], e.stance_count[1]),
+                    ],
+                    episode_return: e.ret,
+                    tracking_kernel: e.f1_sum / self.episode_steps as f64,
+                };
+                out.episode_returns[i] = Some(e.ret as f32);
+                self.finished.push(summary);
+                self.batch.env_mut(i).reset();
+                self.begin_episode(i);
+            } else {
+                let t = e.steps as f64 * dt;
+                let fixed = self.opts.fixed_command;
+                let ctx = self.command_context();
+                let e = &mut self.envs[i];
+                let mut draw = || match fixed {
+                    Some(c) => c,
+                    None => sample(&mut e.rng, &ctx),
+                };
+                let mut cmd = e.cmd;
+                cmd.advance(t, Some(&mut draw));
+                self.envs[i].cmd = cmd;
+                let (o, c) = self.observation(i);
+                self.actor.push(i, &o);
+                self.critic.push(i, &c);
+            }
+        }
+        self.stats_steps += n as u64;
+        self.window_steps += n as u64;
+        out.obs = self.actor.stacked().to_vec();
+        out.critic_obs = self.critic.stacked().to_vec();
+        Ok(out)
+    }
+}
+
+/// The robot's root mode, for callers choosing a tracking-error form.
+pub fn is_planar(robot: &Robot) -> Result<bool> {
+    Ok(sim::Model::resolve(robot)?.root == RootMode::Sagittal)
+}

@@ -1,0 +1,347 @@
+//! The task on the simulator, the study files, and whole smoke-scale runs.
+
+use std::path::PathBuf;
+
+use locomotion::run::{self, RunSpec};
+use locomotion::spec::{Condition, Scale, Study, apply_overrides};
+use locomotion::{LocomotionEnv, TaskOptions};
+use rl::VecEnv;
+use sim::{Randomization, Robot};
+
+fn experiments() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../experiments")
+}
+
+fn opts(envs: usize, fixed: Option<[f64; 3]>) -> TaskOptions {
+    TaskOptions {
+        envs,
+        seed: 3,
+        threads: 1,
+        history: 5,
+        episode_seconds: 20.0,
+        guidance: true,
+        fixed_command: fixed,
+        randomization: Randomization::none(),
+    }
+}
+
+#[test]
+fn observation_and_action_sizes_match_the_paper() {
+    let robot = Robot::by_name("g1_29dof").unwrap();
+    let env = LocomotionEnv::new(&robot, &Condition::default(), opts(1, None)).unwrap();
+    // tab:impl_ppo: actor 96 × 5 = 480, critic 99 × 5 = 495, 29 actions.
+    assert_eq!(env.obs_dim(), 480);
+    assert_eq!(env.critic_obs_dim(), 495);
+    assert_eq!(env.action_dim(), 29);
+    assert_eq!(env.episode_steps(), 1000);
+    let planar = LocomotionEnv::new(
+        &Robot::by_name("g1_sagittal").unwrap(),
+        &Condition::default(),
+        opts(1, None),
+    )
+    .unwrap();
+    assert_eq!(planar.obs_dim(), (9 + 3 * 6) * 5);
+}
+
+fn slope() -> Condition {
+    Condition {
+        tilt: true,
+        ..Condition::default()
+    }
+}
+
+fn gravity_after_one_step(cond: &Condition, k: f64, cmd: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
+    let robot = Robot::by_name("g1_sagittal").unwrap();
+    let mut env = LocomotionEnv::new(&robot, cond, opts(1, Some(cmd))).unwrap();
+    env.set_progress(k);
+    let zeros = vec![0.0; env.action_dim()];
+    env.step(&zeros).unwrap();
+    let e = env.sim().env(0);
+    (
+        e.gravity(),
+        e.tilt_force_total(),
+        env.sim().model().total_mass(),
+    )
+}
+
+#[test]
+fn the_tilt_field_follows_the_command_and_the_schedule() {
+    let g = 9.81f64;
+    let deg = |x: f64| x.to_radians();
+    // Full assistance, forward command: θ_eff = 5° along +x.
+    let (gv, force, mass) = gravity_after_one_step(&slope(), 0.0, [1.0, 0.0, 0.0]);
+    let want = [g * deg(5.0).sin(), 0.0, -g * deg(5.0).cos()];
+    for k in 0..3 {
+        assert!((gv[k] - want[k]).abs() < 1e-4, "g̃ = {gv:?}");
+    }
+    assert!(((gv[0].powi(2) + gv[1].powi(2) + gv[2].powi(2)).sqrt() - g).abs() < 1e-4);
+    // The per-link forces sum to M (g̃ − g0).
+    let dg = [want[0], 0.0, want[2] + g];
+    for k in 0..3 {
+        assert!(
+            (force[k] - mass * dg[k]).abs() < 1e-3 * mass,
+            "Σ F = {force:?}, M (g̃ − g0) = {:?}",
+            dg.map(|x| x * mass)
+        );
+    }
+    // Backward command: θ_back = 3° the other way.
+    let (gv, _, _) = gravity_after_one_step(&slope(), 0.0, [-0.6, 0.0, 0.0]);
+    assert!((gv[0] + g * deg(3.0).sin()).abs() < 1e-4, "{gv:?}");
+    // Halfway through the transition: θ = 2.5°.
+    let (gv, _, _) = gravity_after_one_step(&slope(), 175.0, [1.0, 0.0, 0.0]);
+    assert!((gv[0] - g * deg(2.5).sin()).abs() < 1e-4, "{gv:?}");
+    // After K_t: nominal gravity, no force.
+    let (gv, force, _) = gravity_after_one_step(&slope(), 200.0, [1.0, 0.0, 0.0]);
+    assert_eq!(gv, [0.0, 0.0, -9.81f32 as f64]);
+    assert!(force.iter().all(|f| f.abs() < 1e-6));
+    // The permanent tilt keeps θ_init after K_t.
+    let perm = Condition {
+        permanent_tilt: true,
+        ..slope()
+    };
+    let (gv, _, _) = gravity_after_one_step(&perm, 300.0, [1.0, 0.0, 0.0]);
+    assert!((gv[0] - g * deg(5.0).sin()).abs() < 1e-4, "{gv:?}");
+    // No tilt without the switch; and none for a stationary command.
+    let (gv, _, _) = gravity_after_one_step(&Condition::default(), 0.0, [1.0, 0.0, 0.0]);
+    assert_eq!(gv[0], 0.0);
+    let (gv, _, _) = gravity_after_one_step(&slope(), 0.0, [0.0, 0.0, 0.0]);
+    assert_eq!(gv[0], 0.0);
+}
+
+#[test]
+fn every_study_file_parses_with_its_fixed_condition_ids() {
+    let expected: &[(&str, &[&str])] = &[
+        (
+            "forward.toml",
+            &[
+                "flat",
+                "flat-vb",
+                "flat-vb-pw",
+                "slope-vb",
+                "slope-vb-pw",
+                "slope-pw",
+            ],
+        ),
+        (
+            "tilt-sweep.toml",
+            &["tilt-0", "tilt-3", "tilt-4", "tilt-5", "tilt-6", "tilt-8"],
+        ),
+        ("permanent-tilt.toml", &["no-tilt", "permanent-tilt"]),
+        (
+            "omni.toml",
+            &["baseline", "ours", "baseline-amp", "ours-amp"],
+        ),
+        (
+            "architecture.toml",
+            &["baseline-mlp", "ours-mlp", "baseline-lstm", "ours-lstm"],
+        ),
+    ];
+    let mut files: Vec<String> = std::fs::read_dir(experiments())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), expected.len(), "{files:?}");
+    for (file, ids) in expected {
+        let s = Study::load(&experiments().join(file)).unwrap_or_else(|e| panic!("{e}"));
+        let got: Vec<&str> = s.conditions.iter().map(|(c, _)| c.as_str()).collect();
+        assert_eq!(&got, ids, "{file}");
+        for scale in ["paper", "laptop", "smoke"] {
+            assert!(s.scales.contains_key(scale), "{file} lacks scale {scale}");
+        }
+        assert_eq!(s.scale("paper").unwrap().robot, "g1_29dof");
+        assert_eq!(s.scale("paper").unwrap().updates, 15_000);
+    }
+    // Spot checks against the paper.
+    let fwd = Study::load(&experiments().join("forward.toml")).unwrap();
+    assert_eq!(fwd.seeds, vec![42, 123, 7, 0, 256]);
+    let full = fwd.condition("slope-vb-pw").unwrap();
+    assert!(full.tilt && full.velocity_band && full.positive_work && !full.bilateral_flight);
+    assert_eq!((full.k_w, full.k_t, full.vb_cap), (100.0, 200.0, 1.0));
+    let flat = fwd.condition("flat").unwrap();
+    assert!(!flat.tilt && !flat.velocity_band && !flat.positive_work);
+    assert_eq!(fwd.scale("laptop").unwrap().robot, "g1_sagittal");
+    let omni = Study::load(&experiments().join("omni.toml")).unwrap();
+    assert_eq!(omni.seeds, vec![43, 42, 123]);
+    let ours = omni.condition("ours-amp").unwrap();
+    assert!(ours.amp && ours.tilt && ours.bilateral_flight && ours.command_curriculum);
+    assert_eq!(
+        (ours.k_w, ours.vb_cap, ours.amp_task_weight),
+        (150.0, 1.2, 0.9)
+    );
+    assert_eq!(omni.scale("laptop").unwrap().robot, "g1_12dof");
+    let sweep = Study::load(&experiments().join("tilt-sweep.toml")).unwrap();
+    assert_eq!(sweep.condition("tilt-8").unwrap().theta_init_deg, 8.0);
+    assert_eq!(sweep.seeds, vec![42, 123, 7]);
+    let perm = Study::load(&experiments().join("permanent-tilt.toml")).unwrap();
+    let p = perm.condition("permanent-tilt").unwrap();
+    assert!(p.permanent_tilt && p.tilt && p.velocity_band && !p.positive_work);
+}
+
+fn parse_err(src: &str) -> String {
+    Study::parse(src, "bad.toml").unwrap_err().to_string()
+}
+
+const MINIMAL: &str = r#"
+name = "s"
+title = "t"
+seeds = [1]
+[condition.a]
+[scale.smoke]
+robot = "g1_sagittal"
+"#;
+
+#[test]
+fn bad_study_files_name_the_file_the_key_and_the_problem() {
+    assert!(Study::parse(MINIMAL, "ok.toml").is_ok());
+    let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.a]\ntilt = \"yes\""));
+    assert!(
+        e.contains("bad.toml") && e.contains("condition.a") && e.contains("tilt"),
+        "{e}"
+    );
+    let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.a]\ntlit = true"));
+    assert!(
+        e.contains("condition.a") && e.contains("tlit") && e.contains("unknown key"),
+        "{e}"
+    );
+    let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.a]\nk_t = 50.0"));
+    assert!(e.contains("k_t") && e.contains("k_w"), "{e}");
+    let e = parse_err(&MINIMAL.replace("robot = \"g1_sagittal\"", "robot = \"g2\""));
+    assert!(
+        e.contains("scale.smoke") && e.contains("robot") && e.contains("g2"),
+        "{e}"
+    );
+    let e = parse_err(&MINIMAL.replace("seeds = [1]", "seeds = []"));
+    assert!(e.contains("seeds"), "{e}");
+    let e = parse_err(&MINIMAL.replace("seeds = [1]", "seeds = [1, 1]"));
+    assert!(e.contains("seeds") && e.contains("twice"), "{e}");
+    let e = parse_err(&MINIMAL.replace("name = \"s\"", "nmae = \"s\""));
+    assert!(e.contains("nmae"), "{e}");
+    let e = parse_err("name = ");
+    assert!(e.contains("bad.toml") && e.contains("TOML"), "{e}");
+    let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.A]"));
+    assert!(e.contains("condition.A"), "{e}");
+}
+
+#[test]
+fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    let sets: Vec<String> = [
+        "updates=40",
+        "tilt=true",
+        "theta_init_deg=4",
+        "mlp_hidden=[64, 32]",
+        "policy=mlp",
+    ]
+    .iter()
+    .map(|x| x.to_string())
+    .collect();
+    apply_overrides(&mut c, &mut s, &sets).unwrap();
+    assert_eq!(s.updates, 40);
+    assert!(c.tilt);
+    assert_eq!(c.theta_init_deg, 4.0);
+    assert_eq!(s.mlp_hidden, vec![64, 32]);
+    assert_eq!(c.policy, locomotion::spec::PolicyKind::Mlp);
+    let e = apply_overrides(&mut c, &mut s, &["updatez=3".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("updatez") && e.contains("unknown key"), "{e}");
+    let e = apply_overrides(&mut c, &mut s, &["updates=-3".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("updates"), "{e}");
+    let e = apply_overrides(&mut c, &mut s, &["updates".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("KEY=VALUE"), "{e}");
+}
+
+fn smoke_spec(seed: u64, sets: &[&str]) -> RunSpec {
+    let study = Study::load(&experiments().join("forward.toml")).unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    RunSpec::resolve(&study, "slope-vb-pw", "smoke", seed, &sets).unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("locomotion-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The log without wall-clock fields.
+fn log_values(dir: &std::path::Path) -> Vec<serde_json::Value> {
+    run::read_log(dir)
+        .unwrap()
+        .into_iter()
+        .map(|l| {
+            let mut v = serde_json::to_value(l).unwrap();
+            for k in ["elapsed_s", "collect_s", "learn_s"] {
+                v.as_object_mut().unwrap().remove(k);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn a_smoke_run_is_deterministic_logs_and_evaluates() {
+    let spec = smoke_spec(42, &[]);
+    let (a, b, c) = (tmp("a"), tmp("b"), tmp("c"));
+    run::train(&spec, &a, 1, |_| {}, &|| false).unwrap();
+    run::train(&spec, &b, 1, |_| {}, &|| false).unwrap();
+    let (la, lb) = (log_values(&a), log_values(&b));
+    assert_eq!(la.len(), 3);
+    assert_eq!(la, lb, "same seed, same threads → same log");
+    assert_eq!(
+        std::fs::read(a.join("checkpoint.safetensors")).unwrap(),
+        std::fs::read(b.join("checkpoint.safetensors")).unwrap()
+    );
+    // The log carries what the issue lists.
+    let first = &la[0];
+    for key in [
+        "k",
+        "sigma",
+        "theta_deg",
+        "terms",
+        "episode_length",
+        "step_events",
+        "fraction_five_steps",
+    ] {
+        assert!(first.get(key).is_some(), "log lacks {key}");
+    }
+    assert_eq!(first["terms"].as_object().unwrap().len(), 17);
+    // Another seed, another run.
+    run::train(&smoke_spec(43, &[]), &c, 1, |_| {}, &|| false).unwrap();
+    assert_ne!(log_values(&c), la);
+    // A different spec in the same directory is refused.
+    let e = run::train(&smoke_spec(43, &[]), &a, 1, |_| {}, &|| false).unwrap_err();
+    assert!(e.to_string().contains("different run"), "{e}");
+    // Evaluation under nominal dynamics returns one record per episode.
+    let r = run::evaluate(&a, 1.0, 3, 1, 0, None).unwrap();
+    assert_eq!(r.episodes, 3);
+    assert!((0.0..=1.0).contains(&r.survival));
+    assert!(r.tracking_error.is_finite() && r.records.iter().all(|e| e.steps > 0));
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_stopped_run_resumes_from_its_checkpoint() {
+    let spec = smoke_spec(7, &["updates=4", "checkpoint_every=2"]);
+    let d = tmp("resume");
+    // A stop request after three updates checkpoints there (as SIGTERM will); the resume continues from it.
+    let count = std::cell::Cell::new(0);
+    run::train(&spec, &d, 1, |_| count.set(count.get() + 1), &|| {
+        count.get() >= 3
+    })
+    .unwrap();
+    assert_eq!(run::read_log(&d).unwrap().len(), 3);
+    let s = run::train(&spec, &d, 1, |_| {}, &|| false).unwrap();
+    assert_eq!(s.resumed_from, Some(3));
+    let log = run::read_log(&d).unwrap();
+    let updates: Vec<u64> = log.iter().map(|l| l.update).collect();
+    assert_eq!(updates, vec![1, 2, 3, 4]);
+    let _ = std::fs::remove_dir_all(d);
+}

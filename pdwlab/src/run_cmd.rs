@@ -1,0 +1,135 @@
+//! `pdwlab train` and `pdwlab eval`: one run of a study, in a directory.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use locomotion::Study;
+use locomotion::run::{self, RunSpec, UpdateLog};
+
+/// Trains (or resumes) one run and prints its progress.
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    study: &Path,
+    condition: &str,
+    seed: u64,
+    scale: &str,
+    out: &Path,
+    sets: &[String],
+    threads: usize,
+    quiet: bool,
+) -> Result<()> {
+    let study = Study::load(study)?;
+    let spec = RunSpec::resolve(&study, condition, scale, seed, sets)?;
+    let total = spec.scale.updates;
+    let every = (total / 50).clamp(1, 25);
+    println!(
+        "training {}/{} seed {} at scale {} ({}, {} envs × {} updates) into {}",
+        spec.study,
+        spec.condition_id,
+        spec.seed,
+        spec.scale_name,
+        spec.scale.robot,
+        spec.scale.envs,
+        total,
+        out.display()
+    );
+    let print = |l: &UpdateLog| {
+        if quiet || !(l.update.is_multiple_of(every) || l.update == total || l.update == 1) {
+            return;
+        }
+        let eta = l.elapsed_s / l.update.max(1) as f64 * (total - l.update.min(total)) as f64;
+        println!(
+            "update {:>6}/{total}  k {:6.1}  σ {:.2}  θ {:4.1}°  reward/step {:+.4}  ep.len {:>6}  steps/ep {:>5}  ≥5 {:>5}  v* ≤ {:.1}  lr {:.1e}  {:.0} s (ETA {:.0} s)",
+            l.update,
+            l.k,
+            l.sigma,
+            l.theta_deg,
+            l.mean_reward,
+            fmt_opt(l.rollout.episode_length, 0),
+            fmt_opt(l.rollout.step_events, 1),
+            fmt_opt(l.rollout.fraction_five_steps, 2),
+            l.speed_range[1],
+            l.learning_rate,
+            l.elapsed_s,
+            eta
+        );
+    };
+    let summary = run::train(&spec, out, threads, print, &|| false)
+        .with_context(|| format!("training {}", out.display()))?;
+    println!(
+        "done: {} updates, {} env steps in {:.1} s{}",
+        summary.updates,
+        summary.env_steps,
+        summary.seconds,
+        summary
+            .resumed_from
+            .map(|u| format!(" (resumed from update {u})"))
+            .unwrap_or_default()
+    );
+    Ok(())
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map(|x| format!("{x:.digits$}"))
+        .unwrap_or_else(|| "-".into())
+}
+
+/// Evaluates a run at one forward speed and prints the summary.
+pub fn eval(
+    dir: &Path,
+    speed: f64,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    json: bool,
+    trace: Option<&Path>,
+) -> Result<()> {
+    let mut file = match trace {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let r = run::evaluate(
+        dir,
+        speed,
+        episodes,
+        threads,
+        seed,
+        file.as_mut().map(|f| f as &mut dyn std::io::Write),
+    )
+    .with_context(|| format!("evaluating {}", dir.display()))?;
+    if json {
+        let v = serde_json::json!({
+            "survival": r.survival,
+            "tracking_error": r.tracking_error,
+            "mean_speed": r.mean_speed,
+            "distance": r.distance,
+            "cot": r.cot,
+            "cot_pos": r.cot_pos,
+            "cot_neg": r.cot_neg,
+            "gait_symmetry": r.gait_symmetry,
+            "step_events": r.step_events,
+            "episodes": r.episodes,
+            "speed": r.speed,
+        });
+        println!("{v}");
+    } else {
+        let o = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
+        println!(
+            "{} episodes at {:.2} m/s: survival {:.3}, tracking error {:.3} m/s, mean speed {:.3} m/s, distance {:.2} m, CoT {} (+{} / −{}), gait symmetry {}, step events {:.1}",
+            r.episodes,
+            r.speed,
+            r.survival,
+            r.tracking_error,
+            r.mean_speed,
+            r.distance,
+            o(r.cot),
+            o(r.cot_pos),
+            o(r.cot_neg),
+            o(r.gait_symmetry),
+            r.step_events
+        );
+    }
+    Ok(())
+}
