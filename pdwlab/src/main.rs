@@ -9,6 +9,7 @@ mod bench;
 mod bench_rl;
 mod robot_cmd;
 mod run_cmd;
+mod stats_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -78,6 +79,11 @@ enum Command {
         /// Write environment 0's first episode, one CSV row per control step.
         #[arg(long)]
         trace: Option<PathBuf>,
+    },
+    /// Statistics over CSV files (header row), one JSON object printed.
+    Stats {
+        #[command(subcommand)]
+        command: StatsCommand,
     },
     /// Robot descriptions: import a URDF, show a robot.
     Robot {
@@ -159,6 +165,61 @@ enum BenchCommand {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum StatsCommand {
+    /// Paired t-test of mean(a − b) over rows (one seed per row).
+    PairedT {
+        /// CSV file.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Column a.
+        #[arg(long)]
+        a: String,
+        /// Column b.
+        #[arg(long)]
+        b: String,
+        /// two-sided, less (mean(a − b) < 0) or greater.
+        #[arg(long, default_value = "two-sided")]
+        alternative: String,
+    },
+    /// Bootstrap confidence interval of a column's mean.
+    Bootstrap {
+        /// CSV file.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Column.
+        #[arg(long)]
+        col: String,
+        /// percentile, basic or bca.
+        #[arg(long, default_value = "bca")]
+        method: String,
+        /// Resamples.
+        #[arg(long, default_value_t = 10_000)]
+        resamples: usize,
+        /// Confidence level.
+        #[arg(long, default_value_t = 0.95)]
+        confidence: f64,
+        /// Seed of the resampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// 2 × 2 factorial decomposition (columns seed, a, b, y; 0/0 the baseline cell).
+    Factorial {
+        /// CSV file.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// Speed-matched means (columns condition, seed, speed, value).
+    SpeedMatched {
+        /// CSV file.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Bin width [m/s].
+        #[arg(long, default_value_t = 0.1)]
+        bin_width: f64,
     },
 }
 
@@ -263,6 +324,26 @@ fn main() -> Result<()> {
         } => with_threads(threads, || {
             run_cmd::eval(&run, speed, episodes, threads, seed, json, trace.as_deref())
         }),
+        Command::Stats { command } => match command {
+            StatsCommand::PairedT {
+                csv,
+                a,
+                b,
+                alternative,
+            } => stats_cmd::paired_t(&csv, &a, &b, &alternative),
+            StatsCommand::Bootstrap {
+                csv,
+                col,
+                method,
+                resamples,
+                confidence,
+                seed,
+            } => stats_cmd::bootstrap(&csv, &col, &method, resamples, confidence, seed),
+            StatsCommand::Factorial { csv } => stats_cmd::factorial(&csv),
+            StatsCommand::SpeedMatched { csv, bin_width } => {
+                stats_cmd::speed_matched(&csv, bin_width)
+            }
+        },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
             RobotCommand::Show { robot } => robot_cmd::show(&robot),

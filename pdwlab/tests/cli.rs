@@ -137,3 +137,210 @@ fn architecture_map_names_only_paths_that_exist() {
         "only {checked} paths found: has the map's format changed?"
     );
 }
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("pdwlab-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn json(out: &str) -> serde_json::Value {
+    serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("not one JSON object ({e}): {out}"))
+}
+
+#[test]
+fn train_then_eval_at_smoke_scale() {
+    let d = scratch("train");
+    let run = d.join("run");
+    let run_s = run.to_str().unwrap();
+    let study = concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/forward.toml");
+    let (ok, out, err) = pdwlab(&[
+        "train",
+        "--study",
+        study,
+        "--condition",
+        "flat",
+        "--seed",
+        "42",
+        "--scale",
+        "smoke",
+        "--out",
+        run_s,
+        "--set",
+        "updates=2",
+        "--threads",
+        "1",
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("update      2/2"), "{out}");
+    assert!(run.join("checkpoint.safetensors").is_file() && run.join("train_log.jsonl").is_file());
+    let (ok, out, err) = pdwlab(&[
+        "eval",
+        "--run",
+        run_s,
+        "--episodes",
+        "2",
+        "--threads",
+        "1",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    for k in ["survival", "tracking_error", "mean_speed", "distance"] {
+        assert!(v[k].is_number(), "{k} in {out}");
+    }
+    // An unknown override key and an unknown condition are errors that name them.
+    let (ok, _, err) = pdwlab(&[
+        "train",
+        "--study",
+        study,
+        "--condition",
+        "flat",
+        "--seed",
+        "1",
+        "--scale",
+        "smoke",
+        "--out",
+        d.join("x").to_str().unwrap(),
+        "--set",
+        "updatez=2",
+    ]);
+    assert!(
+        !ok && err.contains("updatez") && err.contains("unknown key"),
+        "{err}"
+    );
+    let (ok, _, err) = pdwlab(&[
+        "train",
+        "--study",
+        study,
+        "--condition",
+        "flot",
+        "--seed",
+        "1",
+        "--scale",
+        "smoke",
+        "--out",
+        d.join("y").to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("flot") && err.contains("flat-vb"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn stats_commands_print_the_specified_json() {
+    let d = scratch("stats");
+    let pairs = d.join("pairs.csv");
+    std::fs::write(
+        &pairs,
+        "a,b\n0.4463,0.4161\n0.4512,0.4250\n0.4391,0.4102\n0.4580,0.4233\n0.4437,0.4095\n",
+    )
+    .unwrap();
+    let p = pairs.to_str().unwrap();
+    let (ok, out, err) = pdwlab(&["stats", "paired-t", "--csv", p, "--a", "a", "--b", "b"]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    assert_eq!(v["n"], 5);
+    assert_eq!(v["df"], 4.0);
+    // scipy.stats.ttest_rel on the same data (tests/fixtures/scipy.json of the analysis crate).
+    assert!(
+        (v["t"].as_f64().unwrap() - 19.146048843299926).abs() < 1e-9,
+        "{out}"
+    );
+    for k in ["mean_diff", "p", "ci_low", "ci_high"] {
+        assert!(v[k].is_number(), "{k} in {out}");
+    }
+    let (ok, out, _) = pdwlab(&[
+        "stats",
+        "paired-t",
+        "--csv",
+        p,
+        "--a",
+        "a",
+        "--b",
+        "b",
+        "--alternative",
+        "less",
+    ]);
+    assert!(ok && json(&out)["ci_low"].is_null(), "{out}");
+    let (ok, _, err) = pdwlab(&["stats", "paired-t", "--csv", p, "--a", "a", "--b", "c"]);
+    assert!(!ok && err.contains("no column `c`"), "{err}");
+
+    let (ok, out, err) = pdwlab(&[
+        "stats",
+        "bootstrap",
+        "--csv",
+        p,
+        "--col",
+        "a",
+        "--method",
+        "bca",
+        "--resamples",
+        "2000",
+        "--confidence",
+        "0.9",
+        "--seed",
+        "1",
+    ]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    let (e, lo, hi) = (
+        v["estimate"].as_f64().unwrap(),
+        v["low"].as_f64().unwrap(),
+        v["high"].as_f64().unwrap(),
+    );
+    assert!(lo < e && e < hi, "{out}");
+
+    let fac = d.join("fac.csv");
+    std::fs::write(&fac, "seed,a,b,y\n1,0,0,1.0\n1,1,0,0.9\n1,0,1,0.8\n1,1,1,0.6\n2,0,0,2.0\n2,1,0,1.9\n2,0,1,1.7\n2,1,1,1.4\n").unwrap();
+    let (ok, out, err) = pdwlab(&["stats", "factorial", "--csv", fac.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    // seed 1: a −10 %, b −20 %, both −40 %, additive −30 %, interaction −10 %;
+    // seed 2: a −5 %, b −15 %, both −30 %, additive −20 %, interaction −10 %.
+    assert!(
+        (v["effect_a"]["mean"].as_f64().unwrap() + 7.5).abs() < 1e-9,
+        "{out}"
+    );
+    assert!(
+        (v["additive"]["mean"].as_f64().unwrap() + 25.0).abs() < 1e-9,
+        "{out}"
+    );
+    assert!(
+        (v["interaction"]["mean"].as_f64().unwrap() + 10.0).abs() < 1e-9,
+        "{out}"
+    );
+    for k in ["effect_b", "both", "interaction_t", "interaction_p_less"] {
+        assert!(!v[k].is_null(), "{k} in {out}");
+    }
+
+    let sm = d.join("sm.csv");
+    std::fs::write(&sm, "condition,seed,speed,value\nA,1,0.85,1\nA,1,1.1,3\nB,1,0.9,2\nB,1,1.15,2\nA,2,0.9,2\nA,2,1.1,2\nB,2,0.95,4\nB,2,1.05,4\n").unwrap();
+    let (ok, out, err) = pdwlab(&[
+        "stats",
+        "speed-matched",
+        "--csv",
+        sm.to_str().unwrap(),
+        "--bin-width",
+        "0.2",
+    ]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    assert!(
+        v["range"].is_array()
+            && v["conditions"]["A"]["mean"].is_number()
+            && v["conditions"]["B"]["sd"].is_number(),
+        "{out}"
+    );
+    let bad = d.join("bad.csv");
+    std::fs::write(&bad, "condition,seed,speed,value\nA,1,fast,1\n").unwrap();
+    let (ok, _, err) = pdwlab(&["stats", "speed-matched", "--csv", bad.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("column `speed`") && err.contains("row 1"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
