@@ -1,5 +1,7 @@
 use sim::{Env, Model, Randomization, Robot, RobotDescription, SimConfig};
 use std::sync::Arc;
+
+use rapier3d::prelude::*;
 fn leg(side: &str, y: f64, three: bool) -> String {
     let cols = if three {
         format!(
@@ -135,6 +137,127 @@ fn bent_legs_hold_on_a_small_tilt() {
         assert!(
             dx.abs() < 0.02,
             "legs bent {ang} rad: the body slid {dx:.3} m in 1 s on a 5° tilt"
+        );
+    }
+}
+
+/// The bent two-leg probe built with rapier alone: its own position motors as
+/// the PD, world gravity tilted, no pdwlab code. Returns (body dx, foot dx, body z).
+fn rapier_alone(bend: f32, tilt_deg: f32) -> (f32, f32, f32) {
+    let mut w = PhysicsWorld::new();
+    w.gravity = Vector::new(0.0, 0.0, -9.81);
+    w.integration_parameters.dt = 0.005;
+    let ground = w.bodies.insert(RigidBodyBuilder::fixed());
+    w.colliders.insert_with_parent(
+        ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z)).friction(1.0),
+        ground,
+        &mut w.bodies,
+    );
+    let h0 = 0.27 + 0.3 * bend.cos() + 0.0005;
+    let body = w.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .translation(Vector::new(0.0, 0.0, h0))
+            .additional_mass_properties(MassProperties::new(
+                Vector::ZERO,
+                30.0,
+                Vector::new(0.5, 0.5, 0.5),
+            ))
+            .can_sleep(false),
+    );
+    let mut feet = vec![];
+    let mut mbh = None;
+    for y in [0.1f32, -0.1] {
+        let shank = w.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, y, h0 - 0.05))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::new(0.0, 0.0, -0.15),
+                    2.0,
+                    Vector::new(0.01, 0.01, 0.001),
+                ))
+                .can_sleep(false),
+        );
+        let foot = w.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, y, h0 - 0.35))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::new(0.0, 0.0, -0.1),
+                    1.0,
+                    Vector::new(0.001, 0.001, 0.001),
+                ))
+                .can_sleep(false),
+        );
+        feet.push(foot);
+        w.colliders.insert_with_parent(
+            ColliderBuilder::capsule_from_endpoints(
+                Vector::new(-0.045, 0.0, -0.2),
+                Vector::new(0.12, 0.0, -0.2),
+                0.02,
+            )
+            .density(0.0)
+            .friction(1.0),
+            foot,
+            &mut w.bodies,
+        );
+        for (parent, child, anchor, target) in [
+            (body, shank, Vector::new(0.0, y, -0.05), bend),
+            (shank, foot, Vector::new(0.0, 0.0, -0.3), -bend),
+        ] {
+            let j = RevoluteJointBuilder::new(Vector::Y)
+                .local_anchor1(anchor)
+                .local_anchor2(Vector::ZERO)
+                .motor_position(target, 500.0, 10.0)
+                .motor_model(MotorModel::ForceBased)
+                .contacts_enabled(false);
+            mbh = w.multibody_joints.insert(parent, child, j, true);
+        }
+    }
+    let (mb, _) = w.multibody_joints.get_mut(mbh.unwrap()).unwrap();
+    let mut disp = vec![0.0f32; mb.ndofs()];
+    // Each link's own DoF index, by its rigid body.
+    let mut idx = vec![];
+    for l in mb.links() {
+        idx.push((l.rigid_body_handle(), l.assembly_id(), l.joint().ndofs()));
+    }
+    for (k, (_, a, n)) in idx.iter().enumerate().skip(1) {
+        assert_eq!(*n, 1);
+        disp[*a] = if k % 2 == 1 { bend } else { -bend };
+    }
+    mb.apply_displacements(&disp);
+    mb.forward_kinematics(&w.bodies, true);
+    mb.update_rigid_bodies(&mut w.bodies, true);
+    let s = tilt_deg.to_radians();
+    w.gravity = Vector::new(9.81 * s.sin(), 0.0, -9.81 * s.cos());
+    let f0 = w.bodies[feet[0]].translation().x;
+    let x0 = w.bodies[body].translation().x;
+    for _ in 0..200 {
+        w.step();
+    }
+    (
+        w.bodies[body].translation().x - x0,
+        w.bodies[feet[0]].translation().x - f0,
+        w.bodies[body].translation().z,
+    )
+}
+
+/// The same defect with rapier 0.36.1 alone (`cargo test -p sim --test
+/// friction_defect -- --ignored`): with hips and ankles bent by 0.3 rad, feet
+/// level and the centre of mass over them, a foot slides ~5 cm in 1 s on flat
+/// ground and ~0.5 m on a 5° tilt, where straight legs hold. So the cause is
+/// in rapier's multibody contact handling, not in pdwlab's PD or tilt force.
+#[test]
+#[ignore = "known defect of rapier 0.36.1: feet of bent multibody legs slide"]
+fn rapier_alone_bent_legs_keep_their_feet() {
+    let (_, straight, _) = rapier_alone(0.0, 5.0);
+    assert!(
+        straight.abs() < 0.02,
+        "straight legs: foot slid {straight:.3} m"
+    );
+    for tilt in [0.0f32, 5.0] {
+        let (_, foot, _) = rapier_alone(0.3, tilt);
+        assert!(
+            foot.abs() < 0.02,
+            "bent legs, {tilt}° tilt: the foot slid {foot:.3} m in 1 s"
         );
     }
 }
