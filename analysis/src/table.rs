@@ -75,40 +75,33 @@ impl CsvTable {
     /// Column `col` as numbers; row numbers in errors count data rows from 1
     /// (the header is line 1 of the file, data row r is line r + 1).
     pub fn numbers(&self, col: &str) -> Result<Vec<f64>> {
-        let i = self.index(col)?;
-        self.rows
-            .iter()
-            .enumerate()
-            .map(|(r, row)| {
-                let cell = row.get(i).map(String::as_str).unwrap_or("");
-                cell.parse::<f64>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| AnalysisError::Csv {
-                        path: self.path.clone(),
-                        problem: format!(
-                            "column `{col}`, row {}: `{cell}` is not a finite number",
-                            r + 1
-                        ),
-                    })
-            })
-            .collect()
+        self.parsed(col, "a finite number", |c| {
+            c.parse::<f64>().ok().filter(|v| v.is_finite())
+        })
     }
 
     /// Column `col` as non-negative integers (seeds, factor levels).
     pub fn integers(&self, col: &str) -> Result<Vec<u64>> {
+        self.parsed(col, "a non-negative integer", |c| c.parse::<u64>().ok())
+    }
+
+    /// Every cell of column `col` through `parse`; a cell it rejects is an
+    /// error naming the column, the row and what was `expected`.
+    fn parsed<T>(
+        &self,
+        col: &str,
+        expected: &str,
+        parse: impl Fn(&str) -> Option<T>,
+    ) -> Result<Vec<T>> {
         let i = self.index(col)?;
         self.rows
             .iter()
             .enumerate()
             .map(|(r, row)| {
                 let cell = row.get(i).map(String::as_str).unwrap_or("");
-                cell.parse::<u64>().map_err(|_| AnalysisError::Csv {
+                parse(cell).ok_or_else(|| AnalysisError::Csv {
                     path: self.path.clone(),
-                    problem: format!(
-                        "column `{col}`, row {}: `{cell}` is not a non-negative integer",
-                        r + 1
-                    ),
+                    problem: format!("column `{col}`, row {}: `{cell}` is not {expected}", r + 1),
                 })
             })
             .collect()

@@ -121,11 +121,17 @@ impl Command {
         }
     }
 
-    /// Advances to episode time `t`: resample when due (if `resample` is given), then filter.
-    pub fn advance(&mut self, t: f64, resample: Option<&mut dyn FnMut() -> [f64; 3]>) {
-        if t + 1e-9 >= self.next_resample {
-            if let Some(f) = resample {
-                self.target = f();
+    /// Whether a resample is due at episode time `t`.
+    pub fn resample_due(&self, t: f64) -> bool {
+        t + 1e-9 >= self.next_resample
+    }
+
+    /// Advances to episode time `t`: when a resample is due, the target
+    /// becomes `new_target` (drawn by the caller); then the filter steps.
+    pub fn advance(&mut self, t: f64, new_target: Option<[f64; 3]>) {
+        if self.resample_due(t) {
+            if let Some(c) = new_target {
+                self.target = c;
             }
             self.next_resample += RESAMPLE_SECONDS;
         }

@@ -318,14 +318,18 @@ pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
 /// One step's reward r_t = Δt Σ w_i f_i, and each term's contribution to it
 /// (weighted, × Δt), baseline terms first, then the three PDW terms.
 pub fn reward(s: &StepState, p: &PdwSettings) -> (f64, [f64; NUM_TERMS]) {
-    let base = base_terms(s);
-    let pdw = pdw_terms(s, p);
+    combine(s.dt, &base_terms(s), &pdw_terms(s, p))
+}
+
+/// [`reward`] from terms already evaluated: `base` from [`base_terms`] (raw
+/// f_i) and `pdw` from [`pdw_terms`] (already weighted).
+pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3]) -> (f64, [f64; NUM_TERMS]) {
     let mut parts = [0.0; NUM_TERMS];
     for (i, t) in BASE_TERMS.iter().enumerate() {
-        parts[i] = s.dt * t.weight * base[i];
+        parts[i] = dt * t.weight * base[i];
     }
     for (i, v) in pdw.iter().enumerate() {
-        parts[14 + i] = s.dt * v;
+        parts[14 + i] = dt * v;
     }
     (parts.iter().sum(), parts)
 }

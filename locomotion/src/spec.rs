@@ -191,11 +191,7 @@ settings! {
 impl Condition {
     /// Checks ranges; `at` names the table (e.g. `experiments/forward.toml: condition.flat`).
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
-        let bad = |key: &str, problem: String| LocoError::Spec {
-            at: at.to_string(),
-            key: key.to_string(),
-            problem,
-        };
+        let bad = |key: &str, problem: String| spec_err(at, key, problem);
         let finite_nonneg = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
@@ -268,11 +264,7 @@ impl Condition {
 impl Scale {
     /// Checks ranges; `at` names the table.
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
-        let bad = |key: &str, problem: String| LocoError::Spec {
-            at: at.to_string(),
-            key: key.to_string(),
-            problem,
-        };
+        let bad = |key: &str, problem: String| spec_err(at, key, problem);
         if sim::Robot::by_name(&self.robot).is_err() {
             return Err(bad(
                 "robot",

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rl::history::HistoryStack;
 use rl::{StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
-use sim::{Batch, Randomization, Robot, RootMode, SimConfig, tilted_gravity};
+use sim::{Batch, Randomization, Robot, SimConfig, tilted_gravity};
 
 use crate::command::{Command, CommandContext, sample};
 use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coefficient};
@@ -147,6 +147,17 @@ struct EnvState {
     work_pos: f64,
     work_neg: f64,
     rng: ChaCha8Rng,
+}
+
+impl EnvState {
+    /// Records foot `k`'s running stance, if any, and starts none.
+    fn end_stance(&mut self, k: usize, dt: f64) {
+        if self.stance_len[k] > 0 {
+            self.stance_sum[k] += self.stance_len[k] as f64 * dt;
+            self.stance_count[k] += 1;
+            self.stance_len[k] = 0;
+        }
+    }
 }
 
 /// Serialisable curriculum state, for checkpoints.
@@ -634,7 +645,8 @@ impl LocomotionEnv {
         let mut body_force = Vec::new();
         for i in 0..n {
             let frame = self.batch.env(i).frame();
-            let tilt_cos = -nominal_gravity_body(frame.base_quat)[2];
+            let gravity_body = nominal_gravity_body(frame.base_quat);
+            let tilt_cos = -gravity_body[2];
             let fell = self.terminal_bodies.iter().any(|b| frame.body_on_floor[*b])
                 || tilt_cos < MAX_TILT.cos();
             body_force.clear();
@@ -651,7 +663,7 @@ impl LocomotionEnv {
                 lin_vel_yaw: f64x3(frame.lin_vel_yaw),
                 ang_vel_body: f64x3(frame.ang_vel_body),
                 yaw_rate: frame.ang_vel_world[2] as f64,
-                gravity_body: nominal_gravity_body(frame.base_quat),
+                gravity_body,
                 q: &frame.q,
                 qd: &frame.qd,
                 qd_prev: &e.qd_prev,
@@ -668,7 +680,7 @@ impl LocomotionEnv {
                 dt: self.dt,
             };
             let base = reward::base_terms(&state);
-            let (r, parts) = reward::reward(&state, &pdw);
+            let (r, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, &pdw));
             for (s, p) in self.term_sums.iter_mut().zip(&parts) {
                 *s += p;
             }
@@ -698,11 +710,9 @@ impl LocomotionEnv {
                         e.step_events += 1;
                     }
                     e.stance_len[k] += 1;
-                } else if e.stance_len[k] > 0 {
+                } else {
                     // Lift-off ends a stance (a maximal run of contact).
-                    e.stance_sum[k] += e.stance_len[k] as f64 * dt;
-                    e.stance_count[k] += 1;
-                    e.stance_len[k] = 0;
+                    e.end_stance(k, dt);
                 }
                 e.contact_prev[k] = down;
             }
@@ -714,10 +724,7 @@ impl LocomotionEnv {
                 // A stance still running at the end counts with its length so
                 // far: a foot that never lifts has one stance of the whole episode.
                 for k in 0..2 {
-                    if e.stance_len[k] > 0 {
-                        e.stance_sum[k] += e.stance_len[k] as f64 * dt;
-                        e.stance_count[k] += 1;
-                    }
+                    e.end_stance(k, dt);
                 }
                 let d = (pos[0] - e.start_xy[0]).hypot(pos[1] - e.start_xy[1]);
                 let t = e.steps as f64;
@@ -747,16 +754,8 @@ impl LocomotionEnv {
                 self.begin_episode(i);
             } else {
                 let t = e.steps as f64 * dt;
-                let fixed = self.opts.fixed_command;
-                let ctx = self.command_context();
-                let e = &mut self.envs[i];
-                let mut draw = || match fixed {
-                    Some(c) => c,
-                    None => sample(&mut e.rng, &ctx),
-                };
-                let mut cmd = e.cmd;
-                cmd.advance(t, Some(&mut draw));
-                self.envs[i].cmd = cmd;
+                let new_target = self.envs[i].cmd.resample_due(t).then(|| self.new_target(i));
+                self.envs[i].cmd.advance(t, new_target);
                 let (o, c) = self.observation(i);
                 self.actor.push(i, &o);
                 self.critic.push(i, &c);
@@ -768,9 +767,4 @@ impl LocomotionEnv {
         out.critic_obs = self.critic.stacked().to_vec();
         Ok(out)
     }
-}
-
-/// The robot's root mode, for callers choosing a tracking-error form.
-pub fn is_planar(robot: &Robot) -> Result<bool> {
-    Ok(sim::Model::resolve(robot)?.root == RootMode::Sagittal)
 }

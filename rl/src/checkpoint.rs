@@ -62,6 +62,17 @@ pub(crate) fn read_meta_and_tensors(path: &Path) -> Result<(Meta, HashMap<String
     Ok((meta, t))
 }
 
+impl Meta {
+    /// The trainer's floating-point type.
+    pub(crate) fn dtype(&self) -> DType {
+        if self.dtype == "f64" {
+            DType::F64
+        } else {
+            DType::F32
+        }
+    }
+}
+
 fn dtype_name(d: DType) -> &'static str {
     match d {
         DType::F64 => "f64",
@@ -136,11 +147,7 @@ impl Trainer {
             })
         };
         let blob = take("__blob__")?.to_vec1::<u8>()?;
-        let dtype = if meta.dtype == "f64" {
-            DType::F64
-        } else {
-            DType::F32
-        };
+        let dtype = meta.dtype();
         let mut trainer = Trainer::new(meta.config.clone(), env, meta.seed, dtype)?;
         if trainer.dims != meta.dims {
             return Err(RlError::Checkpoint(format!(

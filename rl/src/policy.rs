@@ -27,11 +27,7 @@ impl Policy {
     /// The actor of the checkpoint at `path`.
     pub fn load(path: &Path) -> Result<Policy> {
         let (meta, mut tensors) = read_meta_and_tensors(path)?;
-        let dtype = if meta.dtype == "f64" {
-            DType::F64
-        } else {
-            DType::F32
-        };
+        let dtype = meta.dtype();
         let [_, obs_dim, _, action_dim] = meta.dims;
         // The weights are overwritten below; the RNG only sizes the layers.
         let mut rng = ChaCha8Rng::seed_from_u64(0);

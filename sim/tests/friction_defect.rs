@@ -2,10 +2,10 @@ use sim::{Env, Model, Randomization, Robot, RobotDescription, SimConfig};
 use std::sync::Arc;
 
 use rapier3d::prelude::*;
-fn leg(side: &str, y: f64, three: bool) -> String {
-    let cols = if three {
-        format!(
-            r#"
+fn leg(side: &str, y: f64) -> String {
+    // The G1's three foot capsules.
+    let cols = format!(
+        r#"
 [[collider]]
 name = "{side}_c1"
 link = "{side}_foot"
@@ -28,20 +28,7 @@ from = [0.1, 0.026, -0.21]
 to = [0.05, 0.026, -0.21]
 radius = 0.01
 "#
-        )
-    } else {
-        format!(
-            r#"
-[[collider]]
-name = "{side}_c2"
-link = "{side}_foot"
-shape = "capsule"
-from = [-0.045, 0.0, -0.2]
-to = [0.12, 0.0, -0.2]
-radius = 0.02
-"#
-        )
-    };
+    );
     format!(
         r#"
 [[link]]
@@ -85,7 +72,7 @@ kd = 10.0
 {cols}"#
     )
 }
-fn robot(three: bool, ang: f64) -> Robot {
+fn robot(ang: f64) -> Robot {
     let mut text = String::from(
         r#"
 name = "legs"
@@ -98,13 +85,9 @@ com = [0.0, 0.0, 0.0]
 inertia = [0.5, 0.5, 0.5, 0.0, 0.0, 0.0]
 "#,
     );
-    text += &leg("l", 0.1, three);
-    text += &leg("r", -0.1, three);
-    text += if three {
-        "[contacts]\nfloor = [\"l_c1\", \"l_c2\", \"l_c3\", \"r_c1\", \"r_c2\", \"r_c3\"]\n"
-    } else {
-        "[contacts]\nfloor = [\"l_c2\", \"r_c2\"]\n"
-    };
+    text += &leg("l", 0.1);
+    text += &leg("r", -0.1);
+    text += "[contacts]\nfloor = [\"l_c1\", \"l_c2\", \"l_c3\", \"r_c1\", \"r_c2\", \"r_c3\"]\n";
     text += "[pose.home]\nbase_height = BH\n[pose.home.joints]\nl_hip = ANG\nr_hip = ANG\nl_ankle = NEG\nr_ankle = NEG\n";
     let bh = 0.27 + 0.3 * ang.cos() + 0.0005;
     let text = text
@@ -121,8 +104,8 @@ inertia = [0.5, 0.5, 0.5, 0.0, 0.0, 0.0]
 #[test]
 #[ignore = "known defect: bent multibody legs slide under a small tangential load"]
 fn bent_legs_hold_on_a_small_tilt() {
-    for (three, ang) in [(true, 0.0), (true, 0.3)] {
-        let model = Arc::new(Model::resolve(&robot(three, ang)).unwrap());
+    for ang in [0.0, 0.3] {
+        let model = Arc::new(Model::resolve(&robot(ang)).unwrap());
         let tq: Vec<f32> = model.actuators.iter().map(|a| a.default_q as f32).collect();
         let mut e = Env::new(model, SimConfig::default(), Randomization::none(), 0, 0).unwrap();
         for _ in 0..10 {
@@ -142,8 +125,9 @@ fn bent_legs_hold_on_a_small_tilt() {
 }
 
 /// The bent two-leg probe built with rapier alone: its own position motors as
-/// the PD, world gravity tilted, no pdwlab code. Returns (body dx, foot dx, body z).
-fn rapier_alone(bend: f32, tilt_deg: f32) -> (f32, f32, f32) {
+/// the PD, world gravity tilted, no pdwlab code. Returns how far the left
+/// foot moved in x over 1 s [m].
+fn rapier_alone(bend: f32, tilt_deg: f32) -> f32 {
     let mut w = PhysicsWorld::new();
     w.gravity = Vector::new(0.0, 0.0, -9.81);
     w.integration_parameters.dt = 0.005;
@@ -214,12 +198,12 @@ fn rapier_alone(bend: f32, tilt_deg: f32) -> (f32, f32, f32) {
     }
     let (mb, _) = w.multibody_joints.get_mut(mbh.unwrap()).unwrap();
     let mut disp = vec![0.0f32; mb.ndofs()];
-    // Each link's own DoF index, by its rigid body.
-    let mut idx = vec![];
-    for l in mb.links() {
-        idx.push((l.rigid_body_handle(), l.assembly_id(), l.joint().ndofs()));
-    }
-    for (k, (_, a, n)) in idx.iter().enumerate().skip(1) {
+    // Links after the root alternate hip (bend), ankle (−bend), one DoF each.
+    let dofs: Vec<(usize, usize)> = mb
+        .links()
+        .map(|l| (l.assembly_id(), l.joint().ndofs()))
+        .collect();
+    for (k, (a, n)) in dofs.iter().enumerate().skip(1) {
         assert_eq!(*n, 1);
         disp[*a] = if k % 2 == 1 { bend } else { -bend };
     }
@@ -229,15 +213,10 @@ fn rapier_alone(bend: f32, tilt_deg: f32) -> (f32, f32, f32) {
     let s = tilt_deg.to_radians();
     w.gravity = Vector::new(9.81 * s.sin(), 0.0, -9.81 * s.cos());
     let f0 = w.bodies[feet[0]].translation().x;
-    let x0 = w.bodies[body].translation().x;
     for _ in 0..200 {
         w.step();
     }
-    (
-        w.bodies[body].translation().x - x0,
-        w.bodies[feet[0]].translation().x - f0,
-        w.bodies[body].translation().z,
-    )
+    w.bodies[feet[0]].translation().x - f0
 }
 
 /// The same defect with rapier 0.36.1 alone (`cargo test -p sim --test
@@ -248,13 +227,13 @@ fn rapier_alone(bend: f32, tilt_deg: f32) -> (f32, f32, f32) {
 #[test]
 #[ignore = "known defect of rapier 0.36.1: feet of bent multibody legs slide"]
 fn rapier_alone_bent_legs_keep_their_feet() {
-    let (_, straight, _) = rapier_alone(0.0, 5.0);
+    let straight = rapier_alone(0.0, 5.0);
     assert!(
         straight.abs() < 0.02,
         "straight legs: foot slid {straight:.3} m"
     );
     for tilt in [0.0f32, 5.0] {
-        let (_, foot, _) = rapier_alone(0.3, tilt);
+        let foot = rapier_alone(0.3, tilt);
         assert!(
             foot.abs() < 0.02,
             "bent legs, {tilt}° tilt: the foot slid {foot:.3} m in 1 s"
