@@ -828,6 +828,23 @@ impl Env {
         &self.frame
     }
 
+    /// World position of each foot body's origin (the ankle), left first [m].
+    pub fn foot_positions(&self) -> Vec<[f32; 3]> {
+        self.model
+            .feet
+            .iter()
+            .map(|&b| {
+                let p = self
+                    .world
+                    .bodies
+                    .get(self.bodies[b])
+                    .map(|rb| rb.translation())
+                    .unwrap_or(Vector::ZERO);
+                [p.x, p.y, p.z]
+            })
+            .collect()
+    }
+
     /// Kinetic energy of all bodies, including joint armature, and potential
     /// energy in g0 [J]. Valid once the environment has stepped (rapier
     /// fills in world mass properties on its first step).

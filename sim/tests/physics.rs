@@ -440,31 +440,3 @@ fn bad_targets_are_rejected_with_the_field_named() {
             .to_string();
     assert!(err.contains("link.pelvis.mass"), "{err}");
 }
-
-/// A known defect, kept runnable (`cargo test -p sim -- --ignored`): the G1's
-/// feet do not hold under a tangential load far inside the friction cone.
-/// Standing stiffly (gains × 5) on a 2° tilt (tangential force 3.5 % of the
-/// normal, μ = 1), the planar G1 slides forward at a growing speed (~0.7 m/s
-/// after 3 s, feet in contact). `tests/friction_defect.rs` reduces it to a
-/// bent two-leg probe and reproduces it with rapier alone.
-#[test]
-#[ignore = "known defect: G1 feet slide under small tangential loads (see the issue 4 closing note)"]
-fn g1_standing_on_a_small_tilt_keeps_its_feet() {
-    let robot = Robot::by_name("g1_sagittal").unwrap();
-    let config = SimConfig {
-        gain_scale: 5.0,
-        ..SimConfig::default()
-    };
-    let mut e = env(&robot, config, 0);
-    let home = default_targets(&e);
-    e.set_gravity(sim::tilted_gravity(2f32.to_radians(), [1.0, 0.0]));
-    let x0 = e.frame().base_pos[0];
-    for _ in 0..50 {
-        e.step(&home).unwrap();
-    }
-    let dx = e.frame().base_pos[0] - x0;
-    assert!(
-        dx.abs() < 0.02,
-        "the base slid {dx:.3} m in 1 s on a 2° tilt"
-    );
-}
