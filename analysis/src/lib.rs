@@ -4,13 +4,15 @@
 //! ([`ttest`]); bootstrap intervals over episodes ([`bootstrap`]);
 //! speed-matched comparisons ([`speed`]); the 2 × 2 factorial
 //! decomposition ([`factorial`]); CSV input with errors that name the
-//! column and row ([`table`]). Knows nothing of simulation or HTTP.
+//! column and row ([`table`]); result tables as CSV and LaTeX ([`report`]).
+//! Knows nothing of simulation or HTTP.
 #![deny(missing_docs)]
 
 pub mod bootstrap;
 pub mod describe;
 pub mod error;
 pub mod factorial;
+pub mod report;
 pub mod speed;
 pub mod table;
 pub mod ttest;

@@ -202,14 +202,25 @@ pub struct TrainSummary {
     pub resumed_from: Option<u64>,
 }
 
+/// What `train` tells its caller after each update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Checkpointed {
+    /// No checkpoint was written with this update.
+    No,
+    /// `checkpoint.safetensors` now holds the state after this update (and
+    /// the log is flushed up to it).
+    Yes,
+}
+
 /// Trains `spec` into `dir` on `threads` threads, calling `on_update` after
-/// every update; `stop` is polled between updates (a stop checkpoints).
+/// every update (once its checkpoint, if due, is written); `stop` is polled
+/// between updates, and a stop writes a checkpoint before returning.
 /// A directory holding a checkpoint of the same spec resumes from it.
 pub fn train(
     spec: &RunSpec,
     dir: &Path,
     threads: usize,
-    mut on_update: impl FnMut(&UpdateLog),
+    mut on_update: impl FnMut(&UpdateLog, Checkpointed),
     stop: &dyn Fn() -> bool,
 ) -> Result<TrainSummary> {
     let rd = RunDir::new(dir);
@@ -319,11 +330,19 @@ pub fn train(
         let text =
             serde_json::to_string(&line).map_err(|e| LocoError::Unsupported(e.to_string()))?;
         writeln!(log, "{text}").map_err(|e| io(&rd.log(), e))?;
-        on_update(&line);
-        if stats.update % spec.scale.checkpoint_every == 0 || stats.update == total {
+        let due = stats.update % spec.scale.checkpoint_every == 0 || stats.update == total;
+        if due {
             log.flush().map_err(|e| io(&rd.log(), e))?;
             save(&trainer, &env)?;
         }
+        on_update(
+            &line,
+            if due {
+                Checkpointed::Yes
+            } else {
+                Checkpointed::No
+            },
+        );
     }
     log.flush().map_err(|e| io(&rd.log(), e))?;
     if trainer.updates() % spec.scale.checkpoint_every != 0 && trainer.updates() != total {

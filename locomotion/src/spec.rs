@@ -27,6 +27,8 @@ macro_rules! settings {
     ) => {
         $(#[$meta])*
         #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        // A field added later reads as its default from older run files.
+        #[serde(default)]
         pub struct $name {
             $( $(#[doc = $doc])* pub $field: $ty, )*
         }
@@ -185,6 +187,11 @@ settings! {
         checkpoint_every: u64 = 100,
         /// Domain randomisation of tab:impl_sim during training.
         randomize: bool = true,
+        /// Commanded forward speeds of the fixed-speed evaluation [m/s]
+        /// (Sec. V-A: 0.5, 1.0, 1.5, 2.0).
+        eval_speeds: Vec<f64> = vec![0.5, 1.0, 1.5, 2.0],
+        /// Evaluation episodes per commanded speed.
+        eval_episodes: usize = 50,
     }
 }
 
@@ -283,6 +290,7 @@ impl Scale {
             ("history", self.history as u64),
             ("checkpoint_every", self.checkpoint_every),
             ("lstm_hidden", self.lstm_hidden as u64),
+            ("eval_episodes", self.eval_episodes as u64),
         ] {
             if v == 0 {
                 return Err(bad(k, "must be at least 1".into()));
@@ -292,6 +300,15 @@ impl Scale {
             return Err(bad(
                 "learning_rate",
                 format!("must be positive, got {}", self.learning_rate),
+            ));
+        }
+        if self.eval_speeds.is_empty() || self.eval_speeds.iter().any(|v| !v.is_finite()) {
+            return Err(bad(
+                "eval_speeds",
+                format!(
+                    "must be a non-empty list of speeds, got {:?}",
+                    self.eval_speeds
+                ),
             ));
         }
         if !(self.episode_seconds > 0.0 && self.episode_seconds.is_finite()) {

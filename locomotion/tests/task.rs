@@ -288,8 +288,8 @@ fn log_values(dir: &std::path::Path) -> Vec<serde_json::Value> {
 fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     let spec = smoke_spec(42, &[]);
     let (a, b, c) = (tmp("a"), tmp("b"), tmp("c"));
-    run::train(&spec, &a, 1, |_| {}, &|| false).unwrap();
-    run::train(&spec, &b, 1, |_| {}, &|| false).unwrap();
+    run::train(&spec, &a, 1, |_, _| {}, &|| false).unwrap();
+    run::train(&spec, &b, 1, |_, _| {}, &|| false).unwrap();
     let (la, lb) = (log_values(&a), log_values(&b));
     assert_eq!(la.len(), 3);
     assert_eq!(la, lb, "same seed, same threads → same log");
@@ -312,10 +312,10 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     }
     assert_eq!(first["terms"].as_object().unwrap().len(), 17);
     // Another seed, another run.
-    run::train(&smoke_spec(43, &[]), &c, 1, |_| {}, &|| false).unwrap();
+    run::train(&smoke_spec(43, &[]), &c, 1, |_, _| {}, &|| false).unwrap();
     assert_ne!(log_values(&c), la);
     // A different spec in the same directory is refused.
-    let e = run::train(&smoke_spec(43, &[]), &a, 1, |_| {}, &|| false).unwrap_err();
+    let e = run::train(&smoke_spec(43, &[]), &a, 1, |_, _| {}, &|| false).unwrap_err();
     assert!(e.to_string().contains("different run"), "{e}");
     // Evaluation under nominal dynamics returns one record per episode.
     let r = run::evaluate(&a, 1.0, 3, 1, 0, None).unwrap();
@@ -333,12 +333,12 @@ fn a_stopped_run_resumes_from_its_checkpoint() {
     let d = tmp("resume");
     // A stop request after three updates checkpoints there (as SIGTERM will); the resume continues from it.
     let count = std::cell::Cell::new(0);
-    run::train(&spec, &d, 1, |_| count.set(count.get() + 1), &|| {
+    run::train(&spec, &d, 1, |_, _| count.set(count.get() + 1), &|| {
         count.get() >= 3
     })
     .unwrap();
     assert_eq!(run::read_log(&d).unwrap().len(), 3);
-    let s = run::train(&spec, &d, 1, |_| {}, &|| false).unwrap();
+    let s = run::train(&spec, &d, 1, |_, _| {}, &|| false).unwrap();
     assert_eq!(s.resumed_from, Some(3));
     let log = run::read_log(&d).unwrap();
     let updates: Vec<u64> = log.iter().map(|l| l.update).collect();

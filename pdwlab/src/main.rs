@@ -1,5 +1,6 @@
 //! `pdwlab`: the command-line front of the project.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -9,6 +10,7 @@ mod bench;
 mod bench_rl;
 mod robot_cmd;
 mod run_cmd;
+mod service_cmd;
 mod stats_cmd;
 
 #[derive(Parser)]
@@ -89,6 +91,146 @@ enum Command {
     Robot {
         #[command(subcommand)]
         command: RobotCommand,
+    },
+    /// The server, N local workers and (optionally) a study: the main job.
+    Up {
+        /// Data directory (SQLite store, tokens, checkpoints, worker dirs).
+        #[arg(long)]
+        data: PathBuf,
+        /// Local worker processes.
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        /// Address to listen on.
+        #[arg(long, default_value = service_cmd::DEFAULT_BIND)]
+        bind: SocketAddr,
+        /// Lease length [s]: a run whose worker is silent this long is requeued.
+        #[arg(long, default_value_t = 60)]
+        lease_seconds: u64,
+        /// Threads per worker (default: the cores shared among the workers).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Study file to submit once the server is up.
+        #[arg(long)]
+        submit: Option<PathBuf>,
+        /// Scale of the submitted study.
+        #[arg(long, default_value = "smoke")]
+        scale: String,
+        /// Seeds (the file's when left out), e.g. `--seeds 42,123`.
+        #[arg(long, value_delimiter = ',')]
+        seeds: Vec<u64>,
+        /// Conditions (all when left out), e.g. `--conditions flat,slope-vb-pw`.
+        #[arg(long, value_delimiter = ',')]
+        conditions: Vec<String>,
+        /// Override a condition or scale field in every run (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Stop the workers and the server once the submitted study has ended.
+        #[arg(long)]
+        exit_when_done: bool,
+    },
+    /// The experiment server (REST API, dashboard, SQLite store).
+    Serve {
+        /// Data directory.
+        #[arg(long)]
+        data: PathBuf,
+        /// Address to listen on.
+        #[arg(long, default_value = service_cmd::DEFAULT_BIND)]
+        bind: SocketAddr,
+        /// Lease length [s].
+        #[arg(long, default_value_t = 60)]
+        lease_seconds: u64,
+    },
+    /// A pull worker: claims queued runs, trains, evaluates, reports.
+    Worker {
+        /// Server URL.
+        #[arg(long, default_value = "http://127.0.0.1:8700")]
+        server: String,
+        /// Worker token (else PDWLAB_TOKEN, else DATA/tokens/worker via --data).
+        #[arg(long)]
+        token: Option<String>,
+        /// The server's data directory, to read the worker token from.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Where runs are trained.
+        #[arg(long, default_value = "pdwlab-work")]
+        work: PathBuf,
+        /// Threads for simulation and training.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Name reported to the server (default: host and pid).
+        #[arg(long)]
+        name: Option<String>,
+        /// Exit when nothing is queued.
+        #[arg(long)]
+        exit_when_idle: bool,
+    },
+    /// Submit a study sweep to a server.
+    Submit {
+        /// Study file (experiments/*.toml).
+        file: PathBuf,
+        /// Scale.
+        #[arg(long)]
+        scale: String,
+        /// Seeds (the file's when left out), e.g. `--seeds 42,123`.
+        #[arg(long, value_delimiter = ',')]
+        seeds: Vec<u64>,
+        /// Conditions (all when left out).
+        #[arg(long, value_delimiter = ',')]
+        conditions: Vec<String>,
+        /// Override a condition or scale field in every run (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Server URL.
+        #[arg(long, default_value = "http://127.0.0.1:8700")]
+        server: String,
+        /// Submit token (else PDWLAB_TOKEN, else DATA/tokens/submit via --data).
+        #[arg(long)]
+        token: Option<String>,
+        /// The server's data directory, to read the submit token from.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Wait until every run has ended (non-zero exit if any failed).
+        #[arg(long)]
+        wait: bool,
+        /// Print JSON: the last line is {"study", "runs", "succeeded", "failed"}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a study's table from the server.
+    Export {
+        /// Study id.
+        #[arg(long)]
+        study: i64,
+        /// Table: summary or cot_vs_baseline.
+        #[arg(long)]
+        table: String,
+        /// csv or latex.
+        #[arg(long, default_value = "csv")]
+        format: String,
+        /// Server URL.
+        #[arg(long, default_value = "http://127.0.0.1:8700")]
+        server: String,
+    },
+    /// Print an sbatch job-array script whose tasks run workers for a study.
+    Slurm {
+        /// Study id.
+        #[arg(long)]
+        study: i64,
+        /// Array tasks (workers).
+        #[arg(long)]
+        array: usize,
+        /// Server URL, as the cluster's nodes reach it.
+        #[arg(long, default_value = "http://127.0.0.1:8700")]
+        server: String,
+        /// CPUs per task (the worker's threads).
+        #[arg(long, default_value_t = 4)]
+        threads: usize,
+        /// Wall-clock limit per task.
+        #[arg(long, default_value = "24:00:00")]
+        time: String,
+        /// File on the cluster holding the worker token.
+        #[arg(long, default_value = "$HOME/.pdwlab/worker-token")]
+        token_file: String,
     },
 }
 
@@ -348,6 +490,101 @@ fn main() -> Result<()> {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
             RobotCommand::Show { robot } => robot_cmd::show(&robot),
         },
+        Command::Up {
+            data,
+            workers,
+            bind,
+            lease_seconds,
+            threads,
+            submit,
+            scale,
+            seeds,
+            conditions,
+            sets,
+            exit_when_done,
+        } => service_cmd::up(service_cmd::Up {
+            data,
+            workers,
+            bind,
+            lease_seconds,
+            threads,
+            sweep: submit.map(|file| service_cmd::Sweep {
+                file,
+                scale,
+                seeds,
+                conditions,
+                sets,
+            }),
+            exit_when_done,
+        }),
+        Command::Serve {
+            data,
+            bind,
+            lease_seconds,
+        } => service_cmd::serve(&data, bind, lease_seconds),
+        Command::Worker {
+            server,
+            token,
+            data,
+            work,
+            threads,
+            name,
+            exit_when_idle,
+        } => service_cmd::resolve_token(token, data.as_deref(), service_cmd::TokenKind::Worker)
+            .and_then(|token| {
+                with_threads(threads, || {
+                    service_cmd::worker(worker::WorkerConfig {
+                        server,
+                        token,
+                        work_dir: work,
+                        threads,
+                        name: name.unwrap_or_else(worker::default_name),
+                        poll: std::time::Duration::from_millis(500),
+                        exit_when_idle,
+                    })
+                })
+            }),
+        Command::Submit {
+            file,
+            scale,
+            seeds,
+            conditions,
+            sets,
+            server,
+            token,
+            data,
+            wait,
+            json,
+        } => service_cmd::resolve_token(token, data.as_deref(), service_cmd::TokenKind::Submit)
+            .and_then(|token| {
+                service_cmd::submit(
+                    &server,
+                    &token,
+                    &service_cmd::Sweep {
+                        file,
+                        scale,
+                        seeds,
+                        conditions,
+                        sets,
+                    },
+                    wait,
+                    json,
+                )
+            }),
+        Command::Export {
+            study,
+            table,
+            format,
+            server,
+        } => service_cmd::export(&server, study, &table, &format),
+        Command::Slurm {
+            study,
+            array,
+            server,
+            threads,
+            time,
+            token_file,
+        } => service_cmd::slurm(&server, study, array, threads, &time, &token_file),
     }
     .context("pdwlab failed")
 }

@@ -33,7 +33,7 @@ pub fn train(
         total,
         out.display()
     );
-    let print = |l: &UpdateLog| {
+    let print = |l: &UpdateLog, _: run::Checkpointed| {
         if quiet || !(l.update.is_multiple_of(every) || l.update == total || l.update == 1) {
             return;
         }

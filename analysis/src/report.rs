@@ -1,0 +1,238 @@
+//! A results table, and its CSV and LaTeX forms: what a paper takes away.
+//!
+//! Cells keep their numbers (a mean ± s.d. stays two numbers), so the CSV
+//! is machine-readable (`x_mean`, `x_sd` columns) while LaTeX prints
+//! `0.592 $\pm$ 0.031`.
+
+use serde::Serialize;
+
+use crate::describe::MeanSd;
+
+/// One cell.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Cell {
+    /// Text (a condition's label).
+    Text(String),
+    /// A count.
+    Count(i64),
+    /// A number.
+    Number(f64),
+    /// Mean ± s.d. across seeds.
+    MeanSd(MeanSd),
+    /// Nothing to report (no episode qualified).
+    Missing,
+}
+
+/// A column: its CSV name, its LaTeX heading, and digits for numbers.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Column {
+    /// CSV header (a mean ± s.d. column writes `{key}_mean`, `{key}_sd`).
+    pub key: String,
+    /// LaTeX heading.
+    pub heading: String,
+    /// Digits after the decimal point.
+    pub digits: usize,
+}
+
+impl Column {
+    /// A column.
+    pub fn new(key: &str, heading: &str, digits: usize) -> Column {
+        Column {
+            key: key.into(),
+            heading: heading.into(),
+            digits,
+        }
+    }
+}
+
+/// A table: a caption, columns and rows of cells.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Table {
+    /// Short name (`summary`).
+    pub name: String,
+    /// Caption.
+    pub caption: String,
+    /// Columns.
+    pub columns: Vec<Column>,
+    /// Rows, each with one cell per column.
+    pub rows: Vec<Vec<Cell>>,
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn latex_escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' | '%' | '$' | '#' | '_' | '{' | '}' => {
+                out.push('\\');
+                out.push(c);
+            }
+            '~' => out.push_str("\\textasciitilde{}"),
+            '^' => out.push_str("\\textasciicircum{}"),
+            '\\' => out.push_str("\\textbackslash{}"),
+            _ => out.push(c),
+        }
+    }
+    out
+}
+
+impl Table {
+    /// Whether column `i` holds a mean ± s.d. in some row.
+    fn is_mean_sd(&self, i: usize) -> bool {
+        self.rows
+            .iter()
+            .any(|r| matches!(r.get(i), Some(Cell::MeanSd(_))))
+    }
+
+    /// CSV: a header row, then one line per row; a mean ± s.d. column
+    /// becomes two, an empty cell is empty.
+    pub fn to_csv(&self) -> String {
+        let mut header = Vec::new();
+        for (i, c) in self.columns.iter().enumerate() {
+            if self.is_mean_sd(i) {
+                header.push(csv_field(&format!("{}_mean", c.key)));
+                header.push(csv_field(&format!("{}_sd", c.key)));
+            } else {
+                header.push(csv_field(&c.key));
+            }
+        }
+        let mut out = header.join(",") + "\n";
+        for row in &self.rows {
+            let mut cells = Vec::new();
+            for (i, c) in self.columns.iter().enumerate() {
+                let pair = self.is_mean_sd(i);
+                match row.get(i).unwrap_or(&Cell::Missing) {
+                    Cell::Text(s) => cells.push(csv_field(s)),
+                    Cell::Count(n) => cells.push(n.to_string()),
+                    Cell::Number(x) => cells.push(format!("{x:.*}", c.digits + 2)),
+                    Cell::MeanSd(m) => {
+                        cells.push(format!("{:.*}", c.digits + 2, m.mean));
+                        cells.push(format!("{:.*}", c.digits + 2, m.sd));
+                    }
+                    Cell::Missing => {
+                        cells.push(String::new());
+                        if pair {
+                            cells.push(String::new());
+                        }
+                    }
+                }
+                if pair
+                    && !matches!(
+                        row.get(i),
+                        Some(Cell::MeanSd(_)) | None | Some(Cell::Missing)
+                    )
+                {
+                    // A plain value in a mean ± s.d. column has no s.d.
+                    cells.push(String::new());
+                }
+            }
+            out += &cells.join(",");
+            out.push('\n');
+        }
+        out
+    }
+
+    /// A LaTeX `table` with a `tabular` (booktabs rules).
+    pub fn to_latex(&self) -> String {
+        let align: String = self
+            .columns
+            .iter()
+            .enumerate()
+            .map(|(i, _)| if i == 0 { 'l' } else { 'r' })
+            .collect();
+        let mut out = String::new();
+        out += "\\begin{table}[t]\n\\centering\n";
+        out += &format!("\\caption{{{}}}\n", latex_escape(&self.caption));
+        out += &format!("\\label{{tab:{}}}\n", latex_escape(&self.name));
+        out += &format!("\\begin{{tabular}}{{{align}}}\n\\toprule\n");
+        let heads: Vec<String> = self.columns.iter().map(|c| c.heading.clone()).collect();
+        out += &heads.join(" & ");
+        out += " \\\\\n\\midrule\n";
+        for row in &self.rows {
+            let cells: Vec<String> = self
+                .columns
+                .iter()
+                .enumerate()
+                .map(|(i, c)| match row.get(i).unwrap_or(&Cell::Missing) {
+                    Cell::Text(s) => latex_escape(s),
+                    Cell::Count(n) => n.to_string(),
+                    Cell::Number(x) => format!("{x:.*}", c.digits),
+                    Cell::MeanSd(m) => {
+                        format!("{:.*} $\\pm$ {:.*}", c.digits, m.mean, c.digits, m.sd)
+                    }
+                    Cell::Missing => "--".into(),
+                })
+                .collect();
+            out += &cells.join(" & ");
+            out += " \\\\\n";
+        }
+        out += "\\bottomrule\n\\end{tabular}\n\\end{table}\n";
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Table {
+        Table {
+            name: "summary".into(),
+            caption: "CoT & tracking, 5 seeds".into(),
+            columns: vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("seeds", "$n$", 0),
+                Column::new("cot", "CoT", 3),
+            ],
+            rows: vec![
+                vec![
+                    Cell::Text("Flat (baseline)".into()),
+                    Cell::Count(5),
+                    Cell::MeanSd(MeanSd {
+                        mean: 0.59213,
+                        sd: 0.0312,
+                    }),
+                ],
+                vec![
+                    Cell::Text("Slope, VB".into()),
+                    Cell::Count(0),
+                    Cell::Missing,
+                ],
+            ],
+        }
+    }
+
+    #[test]
+    fn csv_splits_mean_and_sd_and_quotes_commas() {
+        let csv = table().to_csv();
+        assert_eq!(
+            csv,
+            "condition,seeds,cot_mean,cot_sd\n\
+             Flat (baseline),5,0.59213,0.03120\n\
+             \"Slope, VB\",0,,\n"
+        );
+    }
+
+    #[test]
+    fn latex_prints_mean_pm_sd_and_escapes_text() {
+        let tex = table().to_latex();
+        assert!(
+            tex.contains("\\caption{CoT \\& tracking, 5 seeds}"),
+            "{tex}"
+        );
+        assert!(
+            tex.contains("Flat (baseline) & 5 & 0.592 $\\pm$ 0.031 \\\\"),
+            "{tex}"
+        );
+        assert!(tex.contains("Slope, VB & 0 & -- \\\\"), "{tex}");
+        assert!(tex.starts_with("\\begin{table}") && tex.ends_with("\\end{table}\n"));
+    }
+}

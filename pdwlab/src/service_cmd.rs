@@ -1,0 +1,469 @@
+//! The service commands: `serve`, `worker`, `up`, `submit`, `export`, `slurm`.
+
+use std::io::{IsTerminal, Write};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use protocol::{ApiError, StudyInfo, SubmitStudy, Submitted, SweepOutcome};
+
+/// Where the server listens unless told otherwise.
+pub const DEFAULT_BIND: &str = "127.0.0.1:8700";
+
+/// Which token a command needs.
+#[derive(Clone, Copy)]
+pub enum TokenKind {
+    /// Submitting, cancelling, retrying.
+    Submit,
+    /// The worker protocol.
+    Worker,
+}
+
+/// `--token`, else `PDWLAB_TOKEN`, else `DATA/tokens/{submit,worker}`.
+pub fn resolve_token(
+    token: Option<String>,
+    data: Option<&Path>,
+    kind: TokenKind,
+) -> Result<String> {
+    if let Some(t) = token {
+        return Ok(t);
+    }
+    if let Ok(t) = std::env::var("PDWLAB_TOKEN")
+        && !t.trim().is_empty()
+    {
+        return Ok(t.trim().to_string());
+    }
+    let name = match kind {
+        TokenKind::Submit => "submit",
+        TokenKind::Worker => "worker",
+    };
+    if let Some(d) = data {
+        let p = d.join("tokens").join(name);
+        let t = std::fs::read_to_string(&p)
+            .with_context(|| format!("reading the {name} token from {}", p.display()))?;
+        return Ok(t.trim().to_string());
+    }
+    bail!(
+        "no {name} token: pass --token, set PDWLAB_TOKEN, or pass --data DIR (the server's data directory)"
+    )
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?)
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}
+
+/// `pdwlab serve`.
+pub fn serve(data: &Path, bind: SocketAddr, lease_seconds: u64) -> Result<()> {
+    let rt = runtime()?;
+    rt.block_on(async {
+        let bound = server::bind(
+            server::ServerConfig {
+                data: data.to_path_buf(),
+                bind,
+                lease_seconds,
+            },
+            shutdown_signal(),
+        )
+        .await?;
+        println!(
+            "pdwlab serving http://{} (data {})",
+            bound.addr,
+            data.display()
+        );
+        println!(
+            "tokens: {}/tokens/submit, {}/tokens/worker",
+            data.display(),
+            data.display()
+        );
+        std::io::stdout().flush().ok();
+        bound.serving.await?;
+        Ok(())
+    })
+}
+
+/// `pdwlab worker`: until SIGTERM/SIGINT (or idle, with `exit_when_idle`).
+pub fn worker(config: worker::WorkerConfig) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
+    }
+    let exit = worker::run(&config, &stop)?;
+    tracing::info!("worker {} exits ({exit:?})", config.name);
+    Ok(())
+}
+
+fn agent() -> ureq::Agent {
+    ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .timeout_global(Some(Duration::from_secs(120)))
+        .build()
+        .into()
+}
+
+fn refused(what: &str, status: u16, body: &str) -> anyhow::Error {
+    let msg = serde_json::from_str::<ApiError>(body)
+        .map(|e| e.error)
+        .unwrap_or_else(|_| body.to_string());
+    anyhow!("{what}: the server refused ({status}): {msg}")
+}
+
+fn get_text(server: &str, path: &str) -> Result<String> {
+    let url = format!("{}{path}", server.trim_end_matches('/'));
+    let mut resp = agent()
+        .get(&url)
+        .call()
+        .with_context(|| format!("GET {url}"))?;
+    let status = resp.status().as_u16();
+    let body = resp.body_mut().read_to_string()?;
+    if status >= 400 {
+        return Err(refused(path, status, &body));
+    }
+    Ok(body)
+}
+
+/// The options of a sweep submission.
+pub struct Sweep {
+    /// Study file.
+    pub file: PathBuf,
+    /// Scale.
+    pub scale: String,
+    /// Seeds (the file's when empty).
+    pub seeds: Vec<u64>,
+    /// Conditions (all when empty).
+    pub conditions: Vec<String>,
+    /// Overrides.
+    pub sets: Vec<String>,
+}
+
+fn submit_sweep(server: &str, token: &str, sweep: &Sweep) -> Result<Submitted> {
+    let text = std::fs::read_to_string(&sweep.file)
+        .with_context(|| format!("reading {}", sweep.file.display()))?;
+    let body = SubmitStudy {
+        definition: serde_json::Value::String(text),
+        scale: sweep.scale.clone(),
+        seeds: (!sweep.seeds.is_empty()).then(|| sweep.seeds.clone()),
+        conditions: (!sweep.conditions.is_empty()).then(|| sweep.conditions.clone()),
+        set: sweep.sets.clone(),
+        max_attempts: None,
+    };
+    let url = format!("{}/api/studies", server.trim_end_matches('/'));
+    let mut resp = agent()
+        .post(&url)
+        .header("Authorization", &format!("Bearer {token}"))
+        .send_json(&body)
+        .with_context(|| format!("POST {url}"))?;
+    let status = resp.status().as_u16();
+    let text = resp.body_mut().read_to_string()?;
+    if status >= 400 {
+        return Err(refused(&sweep.file.display().to_string(), status, &text));
+    }
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// Polls the study until every run has ended, drawing a progress bar.
+fn wait(server: &str, study: i64, quiet: bool) -> Result<StudyInfo> {
+    let tty = std::io::stderr().is_terminal();
+    let mut last = String::new();
+    loop {
+        let info: StudyInfo =
+            serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
+        let p = &info.progress;
+        let total = p.total().max(1);
+        let width = 30usize;
+        let filled = (p.ended() as usize * width) / total as usize;
+        let line = format!(
+            "[{}{}] {}/{} runs ended ({} running, {} queued, {} failed)",
+            "#".repeat(filled),
+            ".".repeat(width - filled),
+            p.ended(),
+            p.total(),
+            p.running,
+            p.queued,
+            p.failed
+        );
+        if !quiet && line != last {
+            if tty {
+                eprint!("\r{line}");
+            } else {
+                eprintln!("{line}");
+            }
+            last = line;
+        }
+        if p.total() > 0 && p.ended() == p.total() {
+            if !quiet && tty {
+                eprintln!();
+            }
+            return Ok(info);
+        }
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+/// `pdwlab submit`.
+pub fn submit(
+    server: &str,
+    token: &str,
+    sweep: &Sweep,
+    wait_for_end: bool,
+    json: bool,
+) -> Result<()> {
+    let sub = submit_sweep(server, token, sweep)?;
+    if !json {
+        println!(
+            "study {} submitted: {} runs ({}/api/studies/{})",
+            sub.study, sub.runs, server, sub.study
+        );
+    }
+    if !wait_for_end {
+        if json {
+            println!("{}", serde_json::to_string(&sub)?);
+        }
+        return Ok(());
+    }
+    let info = wait(server, sub.study, json)?;
+    let out = SweepOutcome {
+        study: sub.study,
+        runs: info.progress.total(),
+        succeeded: info.progress.succeeded,
+        failed: info.progress.failed,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!(
+            "study {}: {} of {} runs succeeded, {} failed",
+            out.study, out.succeeded, out.runs, out.failed
+        );
+    }
+    if out.failed > 0 {
+        bail!(
+            "{} of {} runs failed (see {}/api/runs?study={})",
+            out.failed,
+            out.runs,
+            server,
+            out.study
+        );
+    }
+    Ok(())
+}
+
+/// `pdwlab export`: prints a table exactly as the server serves it.
+pub fn export(server: &str, study: i64, table: &str, format: &str) -> Result<()> {
+    if !matches!(format, "csv" | "latex") {
+        bail!("--format: `{format}` is not csv or latex");
+    }
+    let text = get_text(
+        server,
+        &format!("/api/studies/{study}/tables/{table}?format={format}"),
+    )?;
+    print!("{text}");
+    Ok(())
+}
+
+/// `pdwlab slurm`: an sbatch job-array script whose tasks run workers.
+pub fn slurm(
+    server: &str,
+    study: i64,
+    array: usize,
+    threads: usize,
+    time: &str,
+    token_file: &str,
+) -> Result<()> {
+    if array == 0 {
+        bail!("--array must be at least 1");
+    }
+    let info: StudyInfo =
+        serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
+    print!(
+        r#"#!/bin/bash
+# Workers for pdwlab study {study} ({name}, scale {scale}, {runs} runs).
+# Each array task runs one pull worker: it claims queued runs until none is
+# left, resuming from the server's checkpoints. A task killed by preemption
+# loses at most the updates since its run's last checkpoint: the lease lapses
+# and another task resumes the run. Submit with `sbatch THIS_FILE`.
+#SBATCH --job-name=pdwlab-{study}
+#SBATCH --array=0-{last}
+#SBATCH --cpus-per-task={threads}
+#SBATCH --time={time}
+#SBATCH --requeue
+#SBATCH --signal=TERM@120
+#SBATCH --output=pdwlab-{study}-%A_%a.log
+set -euo pipefail
+export PDWLAB_TOKEN="$(cat {token_file})"
+# SIGTERM (preemption, --signal above): the worker ends its update,
+# checkpoints, releases the run and exits 0.
+exec pdwlab worker --server {server} --threads {threads} \
+    --work "${{TMPDIR:-/tmp}}/pdwlab-{study}-${{SLURM_ARRAY_TASK_ID}}" --exit-when-idle
+"#,
+        name = info.name,
+        scale = info.scale,
+        runs = info.progress.total(),
+        last = array - 1,
+    );
+    Ok(())
+}
+
+/// The options of `pdwlab up`.
+pub struct Up {
+    /// Data directory.
+    pub data: PathBuf,
+    /// Local worker processes.
+    pub workers: usize,
+    /// Address.
+    pub bind: SocketAddr,
+    /// Lease length [s].
+    pub lease_seconds: u64,
+    /// Threads per worker (default: the cores shared out).
+    pub threads: Option<usize>,
+    /// A sweep to submit once the server is up.
+    pub sweep: Option<Sweep>,
+    /// Stop everything once the submitted sweep has ended.
+    pub exit_when_done: bool,
+}
+
+fn stop_children(children: &mut [Child]) {
+    for c in children.iter() {
+        // SIGTERM: each worker checkpoints and releases its run.
+        if let Ok(pid) = i32::try_from(c.id()) {
+            // SAFETY: kill(2) with a child's pid and a valid signal number
+            // touches no memory of ours.
+            unsafe {
+                libc::kill(pid, libc::SIGTERM);
+            }
+        }
+    }
+    for c in children.iter_mut() {
+        let _ = c.wait();
+    }
+}
+
+/// `pdwlab up`: the server, N local workers, and optionally a sweep.
+pub fn up(opts: Up) -> Result<()> {
+    let rt = runtime()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
+    }
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let bound = rt.block_on(server::bind(
+        server::ServerConfig {
+            data: opts.data.clone(),
+            bind: opts.bind,
+            lease_seconds: opts.lease_seconds,
+        },
+        async {
+            let _ = rx.await;
+        },
+    ))?;
+    let url = format!("http://{}", bound.addr);
+    let serving = rt.spawn(bound.serving);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| (cores / opts.workers.max(1)).max(1));
+    let exe = std::env::current_exe().context("finding the pdwlab executable")?;
+    let mut children = Vec::new();
+    for i in 0..opts.workers {
+        let work = opts.data.join("work").join(format!("worker-{i}"));
+        let child = Command::new(&exe)
+            .arg("worker")
+            .arg("--server")
+            .arg(&url)
+            .arg("--threads")
+            .arg(threads.to_string())
+            .arg("--work")
+            .arg(&work)
+            .env("PDWLAB_TOKEN", &bound.tokens.worker)
+            .spawn()
+            .with_context(|| format!("starting worker {i}"))?;
+        children.push(child);
+    }
+    println!(
+        "pdwlab is up: dashboard {url}/ ({} workers × {threads} threads, data {})",
+        opts.workers,
+        opts.data.display()
+    );
+    std::io::stdout().flush().ok();
+    let mut outcome = Ok(());
+    if let Some(sweep) = &opts.sweep {
+        let result = submit_sweep(&url, &bound.tokens.submit, sweep).and_then(|sub| {
+            println!("study {} submitted: {} runs", sub.study, sub.runs);
+            let info = wait(&url, sub.study, false)?;
+            Ok((sub, info))
+        });
+        match result {
+            Ok((sub, info)) => {
+                let p = &info.progress;
+                println!(
+                    "study {}: {} of {} runs succeeded, {} failed",
+                    sub.study,
+                    p.succeeded,
+                    p.total(),
+                    p.failed
+                );
+                if let Ok(t) = get_text(
+                    &url,
+                    &format!("/api/studies/{}/tables/summary?format=csv", sub.study),
+                ) {
+                    println!("\nsummary table (CSV):\n{t}");
+                }
+                println!(
+                    "see the results: {url}/   (runs: {url}/api/runs?study={})",
+                    sub.study
+                );
+                println!(
+                    "export a table:  pdwlab export --server {url} --study {} --table summary --format latex",
+                    sub.study
+                );
+                if p.failed > 0 {
+                    outcome = Err(anyhow!("{} of {} runs failed", p.failed, p.total()));
+                }
+            }
+            Err(e) => outcome = Err(e),
+        }
+        if opts.exit_when_done || outcome.is_err() {
+            stop_children(&mut children);
+            let _ = tx.send(());
+            let _ = rt.block_on(serving);
+            return outcome;
+        }
+    }
+    println!("serving until Ctrl-C");
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    stop_children(&mut children);
+    let _ = tx.send(());
+    let _ = rt.block_on(serving);
+    outcome
+}

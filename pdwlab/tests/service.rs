@@ -1,0 +1,785 @@
+//! The experiment service as it runs: the real `pdwlab` binary as server and
+//! as worker processes, real SQLite files, real training at `smoke` scale.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+const BIN: &str = env!("CARGO_BIN_EXE_pdwlab");
+
+fn forward_toml() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/forward.toml")
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let d = std::env::temp_dir().join(format!(
+        "pdwlab-svc-{tag}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Reads lines of a child's stdout until one contains `marker`; returns it.
+fn wait_for_line(child: &mut Child, marker: &str) -> String {
+    let out = child.stdout.take().expect("piped stdout");
+    let mut reader = BufReader::new(out);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = reader.read_line(&mut line).expect("reading stdout");
+        assert!(n > 0, "the process ended before printing `{marker}`");
+        if line.contains(marker) {
+            // Keep draining in the background so the child never blocks on a full pipe.
+            std::thread::spawn(move || {
+                let mut sink = String::new();
+                while reader.read_line(&mut sink).map(|n| n > 0).unwrap_or(false) {
+                    sink.clear();
+                }
+            });
+            return line;
+        }
+    }
+}
+
+fn url_in(line: &str) -> String {
+    let start = line.find("http://").expect("a URL in the line");
+    line[start..]
+        .split(|c: char| c.is_whitespace() || c == ')')
+        .next()
+        .unwrap()
+        .trim_end_matches('/')
+        .to_string()
+}
+
+struct Server {
+    child: Child,
+    url: String,
+    data: PathBuf,
+}
+
+impl Server {
+    fn start(data: &Path, lease: u64, bind: &str) -> Server {
+        let mut child = Command::new(BIN)
+            .args(["serve", "--data", data.to_str().unwrap(), "--bind", bind])
+            .args(["--lease-seconds", &lease.to_string()])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("the server starts");
+        let line = wait_for_line(&mut child, "pdwlab serving");
+        Server {
+            child,
+            url: url_in(&line),
+            data: data.to_path_buf(),
+        }
+    }
+
+    fn token(&self, kind: &str) -> String {
+        std::fs::read_to_string(self.data.join("tokens").join(kind))
+            .unwrap()
+            .trim()
+            .to_string()
+    }
+
+    fn addr(&self) -> String {
+        self.url.trim_start_matches("http://").to_string()
+    }
+
+    fn worker(&self, work: &Path, log: &Path) -> Child {
+        Command::new(BIN)
+            .args(["worker", "--server", &self.url, "--threads", "1"])
+            .args(["--data", self.data.to_str().unwrap()])
+            .args(["--work", work.to_str().unwrap()])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .expect("a worker starts")
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Kills children when a test ends, passed or not.
+struct Reaper(Vec<Child>);
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn agent() -> ureq::Agent {
+    ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .timeout_global(Some(Duration::from_secs(60)))
+        .build()
+        .into()
+}
+
+/// (status, body) of a request with an optional bearer token.
+fn call(method: &str, url: &str, token: Option<&str>, body: Option<&[u8]>) -> (u16, String) {
+    let a = agent();
+    let auth = token.map(|t| format!("Bearer {t}"));
+    let result = match method {
+        "get" => {
+            let mut r = a.get(url);
+            if let Some(h) = &auth {
+                r = r.header("Authorization", h);
+            }
+            r.call()
+        }
+        "post" | "put" => {
+            let mut r = if method == "post" {
+                a.post(url)
+            } else {
+                a.put(url)
+            };
+            if let Some(h) = &auth {
+                r = r.header("Authorization", h);
+            }
+            r.header("Content-Type", "application/json")
+                .send(body.unwrap_or(b""))
+        }
+        _ => panic!("method {method}"),
+    };
+    let mut resp = result.expect("the server answers");
+    let status = resp.status().as_u16();
+    (status, resp.body_mut().read_to_string().unwrap_or_default())
+}
+
+fn get_json(url: &str) -> Value {
+    let (status, body) = call("get", url, None, None);
+    assert_eq!(status, 200, "GET {url}: {body}");
+    serde_json::from_str(&body).unwrap()
+}
+
+fn submit(s: &Server, conditions: &[&str], seeds: &[u64], sets: &[&str]) -> i64 {
+    let body = json!({
+        "definition": std::fs::read_to_string(forward_toml()).unwrap(),
+        "scale": "smoke",
+        "conditions": conditions,
+        "seeds": seeds,
+        "set": sets,
+    });
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/studies", s.url),
+        Some(&s.token("submit")),
+        Some(body.to_string().as_bytes()),
+    );
+    assert_eq!(status, 201, "{text}");
+    serde_json::from_str::<Value>(&text).unwrap()["study"]
+        .as_i64()
+        .unwrap()
+}
+
+fn runs(s: &Server, study: i64) -> Vec<Value> {
+    get_json(&format!("{}/api/runs?study={study}", s.url))
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn all_ended(s: &Server, study: i64) -> bool {
+    runs(s, study).iter().all(|r| {
+        matches!(
+            r["status"].as_str(),
+            Some("succeeded" | "failed" | "cancelled")
+        )
+    })
+}
+
+/// Checks a run's stored curve holds updates 1..=n, each once.
+fn assert_curve_complete(s: &Server, run: i64, n: u64) -> Vec<Value> {
+    let curve = get_json(&format!("{}/api/runs/{run}/curve", s.url));
+    let updates: Vec<u64> = curve
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["update"].as_u64().unwrap())
+        .collect();
+    assert_eq!(updates, (1..=n).collect::<Vec<_>>(), "run {run}'s curve");
+    curve.as_array().unwrap().clone()
+}
+
+#[test]
+fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
+    let data = temp_dir("e2e");
+    let out = Command::new(BIN)
+        .args(["up", "--data", data.to_str().unwrap(), "--workers", "2"])
+        .args(["--bind", "127.0.0.1:0", "--threads", "1"])
+        .args([
+            "--submit",
+            forward_toml().to_str().unwrap(),
+            "--scale",
+            "smoke",
+        ])
+        .args([
+            "--conditions",
+            "flat,slope-vb-pw",
+            "--seeds",
+            "1,2",
+            "--exit-when-done",
+        ])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("4 of 4 runs succeeded, 0 failed"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("pdwlab export --server"), "{stdout}");
+    // The data survive the service: serve them again and read everything back.
+    let s = Server::start(&data, 30, "127.0.0.1:0");
+    let studies = get_json(&format!("{}/api/studies", s.url));
+    let study = studies[0]["id"].as_i64().unwrap();
+    let rs = runs(&s, study);
+    assert_eq!(rs.len(), 4);
+    let mut pairs = BTreeSet::new();
+    for r in &rs {
+        assert_eq!(r["status"], "succeeded", "{r}");
+        assert_eq!(r["scale"], "smoke");
+        pairs.insert((
+            r["condition"].as_str().unwrap().to_string(),
+            r["seed"].as_u64().unwrap(),
+        ));
+        let id = r["id"].as_i64().unwrap();
+        assert_curve_complete(&s, id, 3);
+        let eps = get_json(&format!("{}/api/runs/{id}/episodes", s.url));
+        // 4 episodes at each of 0.5 and 1.0 m/s (the smoke scale's protocol).
+        assert_eq!(eps.as_array().unwrap().len(), 8, "{eps}");
+        assert!(eps[0]["record"]["tracking_error"].is_number(), "{}", eps[0]);
+    }
+    assert_eq!(pairs.len(), 4, "each condition × seed once: {pairs:?}");
+    for (table, format) in [
+        ("summary", "csv"),
+        ("summary", "latex"),
+        ("cot_vs_baseline", "csv"),
+    ] {
+        let served = call(
+            "get",
+            &format!(
+                "{}/api/studies/{study}/tables/{table}?format={format}",
+                s.url
+            ),
+            None,
+            None,
+        );
+        assert_eq!(served.0, 200, "{}", served.1);
+        let printed = Command::new(BIN)
+            .args(["export", "--server", &s.url, "--study", &study.to_string()])
+            .args(["--table", table, "--format", format])
+            .output()
+            .unwrap();
+        assert!(printed.status.success());
+        assert_eq!(String::from_utf8_lossy(&printed.stdout), served.1);
+    }
+    let csv = call(
+        "get",
+        &format!("{}/api/studies/{study}/tables/summary?format=csv", s.url),
+        None,
+        None,
+    )
+    .1;
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(
+        lines[0].starts_with("condition,speed,seeds,survival_mean,survival_sd"),
+        "{csv}"
+    );
+    // Two conditions × two speeds, each over both seeds.
+    assert_eq!(lines.len(), 5, "{csv}");
+    assert!(lines[1].starts_with("Flat (baseline),0.500,2,"), "{csv}");
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
+    let data = temp_dir("crash");
+    let s = Server::start(&data, 2, "127.0.0.1:0");
+    let updates = 300;
+    let study = submit(
+        &s,
+        &["flat"],
+        &[5],
+        &[&format!("updates={updates}"), "checkpoint_every=5"],
+    );
+    let run = runs(&s, study)[0]["id"].as_i64().unwrap();
+    let mut reaper = Reaper(vec![s.worker(&data.join("w1"), &data.join("w1.log"))]);
+    wait_until(
+        "a checkpoint of the first attempt",
+        Duration::from_secs(120),
+        || {
+            let r = get_json(&format!("{}/api/runs/{run}", s.url));
+            r["checkpoint_update"].as_i64().unwrap_or(0) >= 10
+        },
+    );
+    reaper.0[0].kill().unwrap(); // SIGKILL: no goodbye, the lease must lapse
+    reaper.0[0].wait().unwrap();
+    let at_kill = get_json(&format!("{}/api/runs/{run}", s.url));
+    assert_eq!(at_kill["status"], "running", "{at_kill}");
+    let checkpoint = at_kill["checkpoint_update"].as_i64().unwrap();
+    assert!((checkpoint as u64) < updates, "{at_kill}");
+    wait_until(
+        "the lapsed lease to requeue the run",
+        Duration::from_secs(20),
+        || get_json(&format!("{}/api/runs/{run}", s.url))["status"] == "queued",
+    );
+    reaper
+        .0
+        .push(s.worker(&data.join("w2"), &data.join("w2.log")));
+    wait_until("the resumed run to end", Duration::from_secs(240), || {
+        all_ended(&s, study)
+    });
+    let r = get_json(&format!("{}/api/runs/{run}", s.url));
+    assert_eq!(r["status"], "succeeded", "{r}");
+    assert_eq!(r["attempts"], 2, "{r}");
+    // The second worker started from the server's checkpoint, not from zero.
+    let log2 = std::fs::read_to_string(data.join("w2.log")).unwrap();
+    assert!(
+        log2.contains(&format!("run {run} claimed (attempt 2, checkpoint Some(")),
+        "{log2}"
+    );
+    let curve = assert_curve_complete(&s, run, updates);
+    // Its clock restarts after the checkpoint it resumed from.
+    let resumed_at = curve
+        .windows(2)
+        .position(|w| w[1]["elapsed_s"].as_f64() < w[0]["elapsed_s"].as_f64())
+        .map(|i| curve[i]["update"].as_i64().unwrap())
+        .expect("the elapsed time restarts where the second worker resumed");
+    assert_eq!(
+        resumed_at, checkpoint,
+        "resumed after update {resumed_at}, not its checkpoint"
+    );
+    let eps = get_json(&format!("{}/api/runs/{run}/episodes", s.url));
+    assert_eq!(eps.as_array().unwrap().len(), 8, "no episode stored twice");
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn a_server_restart_mid_study_loses_nothing_and_the_study_completes() {
+    let data = temp_dir("restart");
+    let mut s = Server::start(&data, 5, "127.0.0.1:0");
+    let study = submit(
+        &s,
+        &["flat", "flat-vb"],
+        &[3],
+        &["updates=600", "checkpoint_every=10"],
+    );
+    let _w = Reaper(vec![s.worker(&data.join("w"), &data.join("w.log"))]);
+    wait_until("training progress", Duration::from_secs(120), || {
+        runs(&s, study)
+            .iter()
+            .any(|r| r["updates_done"].as_i64().unwrap_or(0) >= 20)
+    });
+    assert!(!all_ended(&s, study), "the study ended before the restart");
+    let addr = s.addr();
+    let _ = s.child.kill();
+    let _ = s.child.wait();
+    std::thread::sleep(Duration::from_secs(2)); // the worker's calls fail meanwhile
+    let restarted = Server::start(&data, 5, &addr);
+    s = restarted;
+    wait_until("the study to end", Duration::from_secs(300), || {
+        all_ended(&s, study)
+    });
+    // The worker rode out the outage by retrying.
+    let log = std::fs::read_to_string(data.join("w.log")).unwrap();
+    assert!(log.contains("retrying in"), "{log}");
+    for r in runs(&s, study) {
+        assert_eq!(r["status"], "succeeded", "{r}");
+        assert_curve_complete(&s, r["id"].as_i64().unwrap(), 600);
+        let eps = get_json(&format!("{}/api/runs/{}/episodes", s.url, r["id"]));
+        assert_eq!(eps.as_array().unwrap().len(), 8);
+    }
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn eight_racing_claimers_get_each_of_twenty_runs_once() {
+    let data = temp_dir("race");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let study = submit(
+        &s,
+        &["flat", "flat-vb", "slope-vb", "slope-vb-pw"],
+        &[1, 2, 3, 4, 5],
+        &[],
+    );
+    assert_eq!(runs(&s, study).len(), 20);
+    let token = s.token("worker");
+    let claimed: Vec<i64> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..8)
+            .map(|w| {
+                let (url, token) = (s.url.clone(), token.clone());
+                scope.spawn(move || {
+                    let mut mine = Vec::new();
+                    loop {
+                        let body = json!({ "worker": format!("racer-{w}") }).to_string();
+                        let (status, text) = call(
+                            "post",
+                            &format!("{url}/api/worker/claim"),
+                            Some(&token),
+                            Some(body.as_bytes()),
+                        );
+                        match status {
+                            200 => mine.push(
+                                serde_json::from_str::<Value>(&text).unwrap()["run"]
+                                    .as_i64()
+                                    .unwrap(),
+                            ),
+                            204 => return mine,
+                            other => panic!("claim answered {other}: {text}"),
+                        }
+                    }
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
+    });
+    let distinct: BTreeSet<i64> = claimed.iter().copied().collect();
+    assert_eq!(claimed.len(), 20, "{claimed:?}");
+    assert_eq!(distinct.len(), 20, "a run was claimed twice: {claimed:?}");
+    for r in runs(&s, study) {
+        assert_eq!(r["status"], "running");
+        assert_eq!(r["attempts"], 1, "{r}");
+    }
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+/// Every write route, filled in with a real study and run.
+fn write_routes(s: &Server, run: i64, study: i64) -> Vec<(String, String, Vec<u8>)> {
+    server::openapi::ROUTES
+        .iter()
+        .filter(|r| r.access != server::openapi::Access::Read)
+        .map(|r| {
+            let path = r
+                .path
+                .replace("{id}", &if r.path.starts_with("/api/studies/") { study } else { run }.to_string());
+            let body = if r.path == "/api/studies" {
+                json!({ "definition": std::fs::read_to_string(forward_toml()).unwrap(), "scale": "smoke" })
+                    .to_string()
+            } else {
+                json!({ "worker": "w", "lease": "x", "rows": [], "reason": "r" }).to_string()
+            };
+            (r.method.to_string(), format!("{}{path}", s.url), body.into_bytes())
+        })
+        .collect()
+}
+
+#[test]
+fn every_write_route_refuses_a_missing_or_wrong_token_and_changes_nothing() {
+    let data = temp_dir("auth");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let study = submit(&s, &["flat"], &[1], &[]);
+    let run = runs(&s, study)[0]["id"].as_i64().unwrap();
+    let before = (get_json(&format!("{}/api/studies", s.url)), runs(&s, study));
+    let (submit_t, worker_t) = (s.token("submit"), s.token("worker"));
+    let routes = write_routes(&s, run, study);
+    assert!(routes.len() >= 10, "{}", routes.len());
+    for (method, url, body) in &routes {
+        // The right token of the other role is as wrong as a made-up one.
+        let other = if url.contains("/api/worker/") {
+            &submit_t
+        } else {
+            &worker_t
+        };
+        for token in [None, Some("not-a-token"), Some(other.as_str())] {
+            let (status, text) = call(method, url, token, Some(body));
+            assert_eq!(status, 401, "{method} {url} with {token:?}: {text}");
+            let e: Value = serde_json::from_str(&text).unwrap();
+            assert!(e["error"].as_str().unwrap().contains("token"), "{text}");
+        }
+    }
+    let after = (get_json(&format!("{}/api/studies", s.url)), runs(&s, study));
+    assert_eq!(before, after);
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
+    let data = temp_dir("bad");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let study = submit(&s, &["flat"], &[1], &[]);
+    let run = runs(&s, study)[0]["id"].as_i64().unwrap();
+    let toml = std::fs::read_to_string(forward_toml()).unwrap();
+    let studies = format!("{}/api/studies", s.url);
+    let sub = |v: Value| v.to_string().into_bytes();
+    let cases: Vec<(&str, String, Vec<u8>, u16, &str)> = vec![
+        ("post", studies.clone(), b"{not json".to_vec(), 422, "body"),
+        ("post", studies.clone(), Vec::new(), 422, "empty"),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "seedz": [1]})),
+            422,
+            "seedz",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml})),
+            422,
+            "scale",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "huge"})),
+            422,
+            "`huge` is not a scale",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "conditions": ["flat", "nope"]})),
+            422,
+            "conditions[1]",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "seeds": []})),
+            422,
+            "seeds",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "seeds": [1, 1]})),
+            422,
+            "listed twice",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "seeds": [-1]})),
+            422,
+            "seeds",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "set": ["updates=0"]})),
+            422,
+            "updates",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "set": ["tilt=maybe"]})),
+            422,
+            "tilt",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "max_attempts": 0})),
+            422,
+            "max_attempts",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": "name = \"x\"\n[condition.a]\ntilt = 3", "scale": "smoke"})),
+            422,
+            "definition",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": 7, "scale": "smoke"})),
+            422,
+            "definition",
+        ),
+        (
+            "post",
+            format!("{}/api/runs/abc/cancel", s.url),
+            Vec::new(),
+            422,
+            "not a positive integer",
+        ),
+        (
+            "post",
+            format!("{}/api/runs/9999/cancel", s.url),
+            Vec::new(),
+            404,
+            "run 9999 not found",
+        ),
+        (
+            "post",
+            format!("{}/api/worker/claim", s.url),
+            sub(json!({"worker": " "})),
+            422,
+            "worker",
+        ),
+        (
+            "post",
+            format!("{}/api/worker/runs/{run}/curve", s.url),
+            sub(json!({"lease": "x", "rows": [{"update": "one"}]})),
+            422,
+            "rows[0].update",
+        ),
+        (
+            "post",
+            format!("{}/api/worker/runs/{run}/heartbeat", s.url),
+            sub(json!({"lease": "stale"})),
+            409,
+            "lease",
+        ),
+        (
+            "get",
+            format!("{}/api/runs?status=done", s.url),
+            Vec::new(),
+            422,
+            "status",
+        ),
+        (
+            "get",
+            format!("{}/api/studies/{study}/tables/summary?format=docx", s.url),
+            Vec::new(),
+            422,
+            "format",
+        ),
+        (
+            "get",
+            format!("{}/api/studies/{study}/tables/nope", s.url),
+            Vec::new(),
+            404,
+            "table nope",
+        ),
+        (
+            "get",
+            format!("{}/api/no/such/route", s.url),
+            Vec::new(),
+            404,
+            "route",
+        ),
+    ];
+    let before = (get_json(&format!("{}/api/studies", s.url)), runs(&s, study));
+    for (method, url, body, want, needle) in &cases {
+        let token = if url.contains("/api/worker/") {
+            Some(s.token("worker"))
+        } else {
+            Some(s.token("submit"))
+        };
+        let (status, text) = call(method, url, token.as_deref(), Some(body));
+        assert_eq!(status, *want, "{method} {url}: {text}");
+        let e: Value =
+            serde_json::from_str(&text).unwrap_or_else(|_| panic!("{url}: not JSON: {text}"));
+        let msg = e["error"].as_str().unwrap();
+        assert!(
+            msg.contains(needle),
+            "{method} {url}: `{msg}` lacks `{needle}`"
+        );
+    }
+    let after = (get_json(&format!("{}/api/studies", s.url)), runs(&s, study));
+    assert_eq!(before, after, "a refused request wrote something");
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn the_openapi_description_matches_the_routes() {
+    let data = temp_dir("openapi");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let doc = get_json(&format!("{}/api/openapi.json", s.url));
+    let paths = doc["paths"].as_object().unwrap();
+    let mut listed = BTreeMap::new();
+    for (path, ops) in paths {
+        for method in ops.as_object().unwrap().keys() {
+            listed.insert((method.clone(), path.clone()), ());
+        }
+    }
+    assert_eq!(listed.len(), server::openapi::ROUTES.len());
+    for (method, path) in listed.keys() {
+        let url = format!(
+            "{}{}",
+            s.url,
+            path.replace("{id}", "1").replace("{name}", "summary")
+        );
+        let (status, text) = call(method, &url, None, Some(b"{}"));
+        // Every described route exists: it may refuse (no token, no such
+        // study), but never as an unknown route or a wrong method.
+        assert_ne!(status, 405, "{method} {path}: {text}");
+        assert!(
+            !text.contains("\"error\":\"route "),
+            "{method} {path} is not routed: {text}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn sigterm_checkpoints_and_releases_the_run_and_the_worker_exits_zero() {
+    let data = temp_dir("sigterm");
+    let s = Server::start(&data, 30, "127.0.0.1:0");
+    let study = submit(&s, &["flat"], &[9], &["updates=400", "checkpoint_every=50"]);
+    let run = runs(&s, study)[0]["id"].as_i64().unwrap();
+    let mut w = Reaper(vec![s.worker(&data.join("w"), &data.join("w.log"))]);
+    wait_until("training progress", Duration::from_secs(120), || {
+        get_json(&format!("{}/api/runs/{run}", s.url))["updates_done"]
+            .as_i64()
+            .unwrap_or(0)
+            >= 3
+    });
+    // SAFETY: kill(2) with our child's pid.
+    unsafe {
+        libc::kill(w.0[0].id() as i32, libc::SIGTERM);
+    }
+    let status = w.0[0].wait().unwrap();
+    assert!(
+        status.success(),
+        "the worker exits 0 on SIGTERM: {status:?}"
+    );
+    let r = get_json(&format!("{}/api/runs/{run}", s.url));
+    assert_eq!(r["status"], "queued", "released: {r}");
+    assert_eq!(
+        r["attempts"], 0,
+        "a release does not spend the attempt: {r}"
+    );
+    let ck = r["checkpoint_update"]
+        .as_i64()
+        .expect("a checkpoint on stop");
+    assert_eq!(ck, r["updates_done"].as_i64().unwrap(), "{r}");
+    // The stop's own checkpoint (checkpoint_every is 50), long before the end.
+    assert!(ck < 400, "the run was not stopped: {r}");
+    let curve = get_json(&format!("{}/api/runs/{run}/curve", s.url));
+    assert_eq!(
+        curve.as_array().unwrap().len() as i64,
+        ck,
+        "the curve reaches the checkpoint, each update once"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}

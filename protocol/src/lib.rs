@@ -1,0 +1,320 @@
+//! The words the server, its workers and the command line share: run states,
+//! the REST bodies and the worker wire messages. Plain serde types, no I/O.
+//!
+//! Training-log lines and episode records travel as JSON objects: the
+//! worker produces them from `locomotion`'s types, the server stores them
+//! verbatim and reads the few fields it indexes (`update`; the episode's
+//! protocol, commanded speed and index).
+
+use serde::{Deserialize, Serialize};
+
+/// A run's life: queued → running → succeeded | failed | cancelled; a lapsed
+/// lease or a retry puts it back to queued.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunStatus {
+    /// Waiting for a worker.
+    Queued,
+    /// Held by a worker under a lease.
+    Running,
+    /// Trained, evaluated and reported.
+    Succeeded,
+    /// Failed for real, after the attempts allowed.
+    Failed,
+    /// Cancelled by a user.
+    Cancelled,
+}
+
+impl RunStatus {
+    /// Every status, in life order.
+    pub const ALL: [RunStatus; 5] = [
+        RunStatus::Queued,
+        RunStatus::Running,
+        RunStatus::Succeeded,
+        RunStatus::Failed,
+        RunStatus::Cancelled,
+    ];
+
+    /// The name stored and sent.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunStatus::Queued => "queued",
+            RunStatus::Running => "running",
+            RunStatus::Succeeded => "succeeded",
+            RunStatus::Failed => "failed",
+            RunStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// Parses a stored or sent name.
+    pub fn parse(s: &str) -> Option<RunStatus> {
+        RunStatus::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+
+    /// Whether the run has ended (nothing more will happen unless retried).
+    pub fn is_final(self) -> bool {
+        matches!(
+            self,
+            RunStatus::Succeeded | RunStatus::Failed | RunStatus::Cancelled
+        )
+    }
+}
+
+/// `POST /api/studies`: a study definition and the sweep to queue.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubmitStudy {
+    /// The definition: a TOML document as a string, or the same structure as
+    /// a JSON object.
+    pub definition: serde_json::Value,
+    /// The scale every run uses (`paper`, `laptop`, `smoke`, or one the
+    /// definition adds).
+    pub scale: String,
+    /// Seeds; the definition's `seeds` when absent.
+    #[serde(default)]
+    pub seeds: Option<Vec<u64>>,
+    /// Condition ids; all of the definition's when absent.
+    #[serde(default)]
+    pub conditions: Option<Vec<String>>,
+    /// `KEY=VALUE` overrides applied to every run.
+    #[serde(default)]
+    pub set: Vec<String>,
+    /// Attempts a run gets before it is marked failed (default 3).
+    #[serde(default)]
+    pub max_attempts: Option<u32>,
+}
+
+/// The answer to a submission.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Submitted {
+    /// The new study's id.
+    pub study: i64,
+    /// Runs queued.
+    pub runs: usize,
+}
+
+/// Run counts by status.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Queued runs.
+    pub queued: i64,
+    /// Running runs.
+    pub running: i64,
+    /// Succeeded runs.
+    pub succeeded: i64,
+    /// Failed runs.
+    pub failed: i64,
+    /// Cancelled runs.
+    pub cancelled: i64,
+}
+
+impl Progress {
+    /// All runs.
+    pub fn total(&self) -> i64 {
+        self.queued + self.running + self.succeeded + self.failed + self.cancelled
+    }
+    /// Runs that have ended.
+    pub fn ended(&self) -> i64 {
+        self.succeeded + self.failed + self.cancelled
+    }
+}
+
+/// A study as listed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StudyInfo {
+    /// Id.
+    pub id: i64,
+    /// The definition's name (`forward`, `omni`, …).
+    pub name: String,
+    /// The definition's title.
+    pub title: String,
+    /// The scale of its runs.
+    pub scale: String,
+    /// Condition ids, in the definition's order.
+    pub conditions: Vec<String>,
+    /// Seeds swept.
+    pub seeds: Vec<u64>,
+    /// Runs by status.
+    pub progress: Progress,
+    /// Submitted [unix seconds].
+    pub created_at: i64,
+    /// When the last run ended, once all have [unix seconds].
+    pub finished_at: Option<i64>,
+}
+
+/// A run as listed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// Id.
+    pub id: i64,
+    /// Study id.
+    pub study: i64,
+    /// Condition id.
+    pub condition: String,
+    /// Seed.
+    pub seed: u64,
+    /// Scale.
+    pub scale: String,
+    /// Status.
+    pub status: RunStatus,
+    /// Claims so far (a resume after a lapsed lease is another attempt).
+    pub attempts: i64,
+    /// Attempts allowed.
+    pub max_attempts: i64,
+    /// The worker holding it, while running.
+    pub worker: Option<String>,
+    /// Updates logged.
+    pub updates_done: i64,
+    /// Updates the run trains for.
+    pub updates_total: i64,
+    /// Environment steps logged.
+    pub env_steps: i64,
+    /// Update of the last uploaded checkpoint.
+    pub checkpoint_update: Option<i64>,
+    /// Training seconds of the current attempt, as last logged.
+    pub elapsed_s: f64,
+    /// Why the last attempt failed, or why the run was marked failed.
+    pub error: Option<String>,
+    /// Queued [unix seconds].
+    pub created_at: i64,
+    /// First claimed [unix seconds].
+    pub started_at: Option<i64>,
+    /// Ended [unix seconds].
+    pub finished_at: Option<i64>,
+}
+
+/// `POST /api/worker/claim`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClaimRequest {
+    /// The worker's name (host and process), for the run's `worker` field.
+    pub worker: String,
+}
+
+/// A claimed run: what the worker needs to train, resume and evaluate it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Claim {
+    /// Run id.
+    pub run: i64,
+    /// This claim's attempt number (1 for the first).
+    pub attempt: i64,
+    /// The lease token: every later call for this run carries it, so a
+    /// worker whose lease lapsed and was re-granted elsewhere is refused.
+    pub lease: String,
+    /// Seconds the lease lasts without a heartbeat.
+    pub lease_seconds: u64,
+    /// The resolved run (`locomotion::RunSpec` as JSON).
+    pub spec: serde_json::Value,
+    /// Update of the checkpoint to resume from, if the server holds one.
+    pub checkpoint_update: Option<i64>,
+}
+
+/// Worker calls about a held run carry its lease.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lease {
+    /// The token from [`Claim::lease`].
+    pub lease: String,
+}
+
+/// The answer to a heartbeat.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeartbeatReply {
+    /// When the lease now expires [unix ms].
+    pub expires_ms: i64,
+    /// The run was cancelled: stop, and do not report results.
+    pub cancelled: bool,
+}
+
+/// `POST /api/worker/runs/{id}/curve`: logged updates, in order.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurveBatch {
+    /// The lease token.
+    pub lease: String,
+    /// One object per update, each with an integer `update`.
+    pub rows: Vec<serde_json::Value>,
+}
+
+/// One evaluation episode as the server stores it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// The protocol (`fixed_speed`, …).
+    pub protocol: String,
+    /// Commanded forward speed [m/s] (0 where the protocol draws commands).
+    pub speed: f64,
+    /// Index within (protocol, speed).
+    pub episode: i64,
+    /// The record: `locomotion`'s episode summary plus its derived metrics.
+    pub record: serde_json::Value,
+}
+
+/// `POST /api/worker/runs/{id}/episodes`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeBatch {
+    /// The lease token.
+    pub lease: String,
+    /// Episodes; one already stored (same protocol, speed, index) is skipped.
+    pub rows: Vec<EpisodeRow>,
+}
+
+/// `POST /api/worker/runs/{id}/fail`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FailRequest {
+    /// The lease token.
+    pub lease: String,
+    /// What went wrong.
+    pub reason: String,
+    /// Whether another attempt cannot help (a bad definition): fail now.
+    #[serde(default)]
+    pub permanent: bool,
+}
+
+/// The body of every 4xx/5xx answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ApiError {
+    /// What was wrong, naming the field.
+    pub error: String,
+    /// The field at fault, where one is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+}
+
+/// Summary printed by `pdwlab submit --json` as its last line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepOutcome {
+    /// Study id.
+    pub study: i64,
+    /// Runs.
+    pub runs: i64,
+    /// Succeeded runs.
+    pub succeeded: i64,
+    /// Failed runs.
+    pub failed: i64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn statuses_round_trip_and_only_ended_ones_are_final() {
+        for s in RunStatus::ALL {
+            assert_eq!(RunStatus::parse(s.as_str()), Some(s));
+            let json = serde_json::to_string(&s).unwrap();
+            assert_eq!(json, format!("\"{}\"", s.as_str()));
+        }
+        assert_eq!(RunStatus::parse("done"), None);
+        assert!(!RunStatus::Queued.is_final() && !RunStatus::Running.is_final());
+        assert!(RunStatus::Succeeded.is_final() && RunStatus::Cancelled.is_final());
+    }
+
+    #[test]
+    fn a_submission_with_an_unknown_field_is_refused() {
+        let bad = r#"{"definition": "", "scale": "smoke", "seedz": [1]}"#;
+        let err = serde_json::from_str::<SubmitStudy>(bad).unwrap_err();
+        assert!(err.to_string().contains("seedz"), "{err}");
+    }
+}

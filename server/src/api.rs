@@ -1,0 +1,642 @@
+//! The REST API under `/api`, the worker protocol under `/api/worker`, and
+//! the dashboard's files.
+//!
+//! Bodies are parsed by hand from bytes so that every refusal is a JSON
+//! [`protocol::ApiError`] naming the field; path ids likewise.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use locomotion::Study;
+use protocol::{
+    ClaimRequest, CurveBatch, EpisodeBatch, FailRequest, Lease, RunStatus, SubmitStudy,
+};
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use serde_json::json;
+
+use crate::error::{Result, ServerError};
+use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store};
+use crate::{Tokens, openapi, tables, web};
+
+/// What every handler shares.
+pub struct AppState {
+    /// The store.
+    pub store: Store,
+    /// Access tokens.
+    pub tokens: Tokens,
+    /// Lease length handed to workers [s].
+    pub lease_seconds: u64,
+}
+
+type Shared = State<Arc<AppState>>;
+
+/// Checkpoints can be tens of MB at paper scale (LSTM 256 with Adam moments).
+const CHECKPOINT_LIMIT: usize = 512 * 1024 * 1024;
+
+/// The whole application.
+pub fn router(state: Arc<AppState>) -> Router {
+    Router::new()
+        .route("/api/health", get(health))
+        .route("/api/openapi.json", get(openapi_doc))
+        .route("/api/studies", get(list_studies).post(create_study))
+        .route("/api/studies/{id}", get(get_study))
+        .route("/api/studies/{id}/tables", get(list_tables))
+        .route("/api/studies/{id}/tables/{name}", get(get_table))
+        .route("/api/runs", get(list_runs))
+        .route("/api/runs/{id}", get(get_run))
+        .route("/api/runs/{id}/cancel", post(cancel_run))
+        .route("/api/runs/{id}/retry", post(retry_run))
+        .route("/api/runs/{id}/curve", get(run_curve))
+        .route("/api/runs/{id}/episodes", get(run_episodes))
+        .route("/api/worker/claim", post(claim))
+        .route("/api/worker/runs/{id}/heartbeat", post(heartbeat))
+        .route("/api/worker/runs/{id}/curve", post(add_curve))
+        .route("/api/worker/runs/{id}/episodes", post(add_episodes))
+        .route(
+            "/api/worker/runs/{id}/checkpoint",
+            get(get_checkpoint)
+                .put(put_checkpoint)
+                .layer(DefaultBodyLimit::max(CHECKPOINT_LIMIT)),
+        )
+        .route("/api/worker/runs/{id}/complete", post(complete))
+        .route("/api/worker/runs/{id}/fail", post(fail))
+        .route("/api/worker/runs/{id}/release", post(release))
+        .route("/", get(web::index))
+        .route("/web/{file}", get(web::file))
+        .fallback(no_route)
+        .with_state(state)
+}
+
+async fn no_route(uri: axum::http::Uri) -> ServerError {
+    ServerError::not_found("route", uri.path())
+}
+
+/// Which token a route needs.
+#[derive(Clone, Copy)]
+enum Role {
+    Submit,
+    Worker,
+}
+
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+}
+
+fn require(state: &AppState, headers: &HeaderMap, role: Role) -> Result<()> {
+    let (want, name) = match role {
+        Role::Submit => (&state.tokens.submit, "submit"),
+        Role::Worker => (&state.tokens.worker, "worker"),
+    };
+    match bearer(headers) {
+        Some(t) if constant_time_eq(t.as_bytes(), want.as_bytes()) => Ok(()),
+        Some(_) => Err(ServerError::Unauthorized(format!(
+            "wrong token: this call needs the {name} token (DATA/tokens/{name})"
+        ))),
+        None => Err(ServerError::Unauthorized(format!(
+            "missing token: send `Authorization: Bearer <{name} token>` (DATA/tokens/{name})"
+        ))),
+    }
+}
+
+/// Reads are open on loopback; from elsewhere they need either token.
+fn require_read(state: &AppState, peer: SocketAddr, headers: &HeaderMap) -> Result<()> {
+    if peer.ip().is_loopback() {
+        return Ok(());
+    }
+    match bearer(headers) {
+        Some(t)
+            if constant_time_eq(t.as_bytes(), state.tokens.submit.as_bytes())
+                || constant_time_eq(t.as_bytes(), state.tokens.worker.as_bytes()) =>
+        {
+            Ok(())
+        }
+        _ => Err(ServerError::Unauthorized(
+            "reads from outside this machine need a token".into(),
+        )),
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+fn parse_body<T: DeserializeOwned>(body: &[u8]) -> Result<T> {
+    if body.is_empty() {
+        return Err(ServerError::invalid(
+            "body",
+            "empty; expected a JSON object",
+        ));
+    }
+    let mut de = serde_json::Deserializer::from_slice(body);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        // The path names the field (`seeds[0]`); serde's message names
+        // unknown and missing ones (`unknown field `seedz``).
+        let path = e.path().to_string();
+        let field = if matches!(path.as_str(), "" | "." | "?") {
+            "body".to_string()
+        } else {
+            path
+        };
+        ServerError::invalid(field, e.into_inner().to_string())
+    })
+}
+
+fn parse_id(what: &'static str, raw: &str) -> Result<i64> {
+    raw.parse::<i64>()
+        .ok()
+        .filter(|v| *v > 0)
+        .ok_or_else(|| ServerError::invalid(what, format!("`{raw}` is not a positive integer id")))
+}
+
+async fn health(State(s): Shared) -> Response {
+    let db = s.store.healthy().await;
+    let code = if db {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (
+        code,
+        axum::Json(json!({
+            "status": if db { "ok" } else { "degraded" },
+            "database": if db { "ok" } else { "unreachable" },
+            "version": env!("CARGO_PKG_VERSION"),
+        })),
+    )
+        .into_response()
+}
+
+async fn openapi_doc() -> Response {
+    axum::Json(openapi::document()).into_response()
+}
+
+/// Turns a submission's definition into (study, source text, format).
+fn parse_definition(def: &serde_json::Value) -> Result<(Study, String, &'static str)> {
+    match def {
+        serde_json::Value::String(text) => {
+            let study = Study::parse(text, "definition")
+                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+            Ok((study, text.clone(), "toml"))
+        }
+        serde_json::Value::Object(_) => {
+            // The same structure as a study file: convert to TOML and parse
+            // it the one way, so errors read the same.
+            let text = toml::to_string(def).map_err(|e| {
+                ServerError::invalid(
+                    "definition",
+                    format!("cannot be expressed as a study file: {e}"),
+                )
+            })?;
+            let study = Study::parse(&text, "definition")
+                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+            let source = serde_json::to_string_pretty(def)
+                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+            Ok((study, source, "json"))
+        }
+        _ => Err(ServerError::invalid(
+            "definition",
+            "must be a study file's TOML text (a string) or the same structure as an object",
+        )),
+    }
+}
+
+async fn create_study(State(s): Shared, headers: HeaderMap, body: Bytes) -> Result<Response> {
+    require(&s, &headers, Role::Submit)?;
+    let sub: SubmitStudy = parse_body(&body)?;
+    let (study, source, format) = parse_definition(&sub.definition)?;
+    if sub.scale.trim().is_empty() {
+        return Err(ServerError::invalid("scale", "must name a scale"));
+    }
+    if !study.scales.contains_key(&sub.scale) {
+        let known: Vec<&str> = study.scales.keys().map(String::as_str).collect();
+        return Err(ServerError::invalid(
+            "scale",
+            format!(
+                "`{}` is not a scale of study `{}` (known: {})",
+                sub.scale,
+                study.name,
+                known.join(", ")
+            ),
+        ));
+    }
+    let seeds = sub.seeds.clone().unwrap_or_else(|| study.seeds.clone());
+    if seeds.is_empty() {
+        return Err(ServerError::invalid("seeds", "must hold at least one seed"));
+    }
+    if let Some(i) = seeds.iter().position(|s| *s > i64::MAX as u64) {
+        return Err(ServerError::invalid(
+            format!("seeds[{i}]"),
+            format!("must be at most {}", i64::MAX),
+        ));
+    }
+    let mut seen = std::collections::HashSet::new();
+    if let Some(d) = seeds.iter().find(|s| !seen.insert(**s)) {
+        return Err(ServerError::invalid(
+            "seeds",
+            format!("seed {d} is listed twice"),
+        ));
+    }
+    let all: Vec<String> = study.conditions.iter().map(|(c, _)| c.clone()).collect();
+    let conditions = match &sub.conditions {
+        None => all.clone(),
+        Some(list) => {
+            if list.is_empty() {
+                return Err(ServerError::invalid(
+                    "conditions",
+                    "must hold at least one condition (or be left out for all)",
+                ));
+            }
+            for (i, c) in list.iter().enumerate() {
+                if !all.contains(c) {
+                    return Err(ServerError::invalid(
+                        format!("conditions[{i}]"),
+                        format!(
+                            "`{c}` is not a condition of study `{}` (known: {})",
+                            study.name,
+                            all.join(", ")
+                        ),
+                    ));
+                }
+            }
+            let mut seen = std::collections::HashSet::new();
+            if let Some(d) = list.iter().find(|c| !seen.insert(c.as_str())) {
+                return Err(ServerError::invalid(
+                    "conditions",
+                    format!("`{d}` is listed twice"),
+                ));
+            }
+            // Definition order, so tables read the same whatever the request's order.
+            all.iter().filter(|c| list.contains(c)).cloned().collect()
+        }
+    };
+    let max_attempts = sub.max_attempts.unwrap_or(DEFAULT_MAX_ATTEMPTS);
+    if !(1..=100).contains(&max_attempts) {
+        return Err(ServerError::invalid(
+            "max_attempts",
+            format!("must be between 1 and 100, got {max_attempts}"),
+        ));
+    }
+    let out = s
+        .store
+        .create_study(NewStudy {
+            study,
+            source,
+            source_format: format,
+            scale: sub.scale,
+            seeds,
+            conditions,
+            overrides: sub.set,
+            max_attempts,
+        })
+        .await?;
+    tracing::info!("study {} submitted: {} runs", out.study, out.runs);
+    Ok((StatusCode::CREATED, axum::Json(out)).into_response())
+}
+
+async fn list_studies(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    Ok(axum::Json(s.store.studies().await?).into_response())
+}
+
+async fn get_study(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("study", &id)?;
+    Ok(axum::Json(s.store.study(id).await?).into_response())
+}
+
+async fn list_tables(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("study", &id)?;
+    s.store.study(id).await?;
+    let list: Vec<_> = tables::TABLES
+        .iter()
+        .map(|(name, what)| {
+            json!({
+                "name": name,
+                "description": what,
+                "csv": format!("/api/studies/{id}/tables/{name}?format=csv"),
+                "latex": format!("/api/studies/{id}/tables/{name}?format=latex"),
+            })
+        })
+        .collect();
+    Ok(axum::Json(list).into_response())
+}
+
+#[derive(Deserialize)]
+struct TableQuery {
+    format: Option<String>,
+}
+
+async fn get_table(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path((id, name)): Path<(String, String)>,
+    Query(q): Query<TableQuery>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("study", &id)?;
+    let detail = s.store.study(id).await?;
+    let episodes = s.store.study_episodes(id).await?;
+    let table = tables::build(
+        &name,
+        &detail.info.name,
+        &detail.condition_labels,
+        &episodes,
+    )
+    .ok_or_else(|| ServerError::not_found("table", &name))?;
+    let (body, kind) = match q.format.as_deref().unwrap_or("json") {
+        "csv" => (table.to_csv(), "text/csv; charset=utf-8"),
+        "latex" | "tex" => (table.to_latex(), "application/x-latex; charset=utf-8"),
+        "json" => {
+            return Ok(axum::Json(table).into_response());
+        }
+        other => {
+            return Err(ServerError::invalid(
+                "format",
+                format!("`{other}` is not one of csv, latex, json"),
+            ));
+        }
+    };
+    let mut resp = body.into_response();
+    resp.headers_mut()
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(kind));
+    Ok(resp)
+}
+
+#[derive(Deserialize)]
+struct RunsQuery {
+    study: Option<String>,
+    status: Option<String>,
+}
+
+async fn list_runs(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Query(q): Query<RunsQuery>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let study = q
+        .study
+        .as_deref()
+        .map(|v| parse_id("study", v))
+        .transpose()?;
+    let status = match q.status.as_deref() {
+        None => None,
+        Some(v) => Some(RunStatus::parse(v).ok_or_else(|| {
+            ServerError::invalid(
+                "status",
+                format!("`{v}` is not one of queued, running, succeeded, failed, cancelled"),
+            )
+        })?),
+    };
+    let runs = s.store.runs(&RunFilter { study, status }).await?;
+    Ok(axum::Json(runs).into_response())
+}
+
+async fn get_run(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("run", &id)?;
+    Ok(axum::Json(s.store.run(id).await?).into_response())
+}
+
+async fn cancel_run(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require(&s, &headers, Role::Submit)?;
+    let id = parse_id("run", &id)?;
+    Ok(axum::Json(s.store.cancel(id).await?).into_response())
+}
+
+async fn retry_run(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require(&s, &headers, Role::Submit)?;
+    let id = parse_id("run", &id)?;
+    Ok(axum::Json(s.store.retry(id).await?).into_response())
+}
+
+async fn run_curve(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("run", &id)?;
+    Ok(axum::Json(s.store.curve(id).await?).into_response())
+}
+
+async fn run_episodes(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("run", &id)?;
+    Ok(axum::Json(s.store.episodes(id).await?).into_response())
+}
+
+async fn claim(State(s): Shared, headers: HeaderMap, body: Bytes) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let req: ClaimRequest = parse_body(&body)?;
+    if req.worker.trim().is_empty() {
+        return Err(ServerError::invalid("worker", "must name the worker"));
+    }
+    match s.store.claim(&req.worker, s.lease_seconds).await? {
+        Some(c) => {
+            tracing::info!(
+                "run {} claimed by {} (attempt {})",
+                c.run,
+                req.worker,
+                c.attempt
+            );
+            Ok(axum::Json(c).into_response())
+        }
+        None => Ok(StatusCode::NO_CONTENT.into_response()),
+    }
+}
+
+async fn heartbeat(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let l: Lease = parse_body(&body)?;
+    Ok(axum::Json(s.store.heartbeat(id, &l.lease, s.lease_seconds).await?).into_response())
+}
+
+async fn add_curve(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let b: CurveBatch = parse_body(&body)?;
+    let new = s.store.add_curve(id, &b.lease, &b.rows).await?;
+    Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
+}
+
+async fn add_episodes(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let b: EpisodeBatch = parse_body(&body)?;
+    let new = s.store.add_episodes(id, &b.lease, &b.rows).await?;
+    Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
+}
+
+/// The lease of a checkpoint transfer travels in this header (the body is the file).
+pub const LEASE_HEADER: &str = "x-pdwlab-lease";
+
+fn lease_header(headers: &HeaderMap) -> Result<String> {
+    headers
+        .get(LEASE_HEADER)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string)
+        .ok_or_else(|| ServerError::invalid(LEASE_HEADER, "missing: send the claim's lease"))
+}
+
+#[derive(Deserialize)]
+struct CheckpointQuery {
+    update: Option<String>,
+}
+
+async fn put_checkpoint(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    Query(q): Query<CheckpointQuery>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let lease = lease_header(&headers)?;
+    let raw = q
+        .update
+        .ok_or_else(|| ServerError::invalid("update", "missing: ?update=N"))?;
+    let update = raw
+        .parse::<i64>()
+        .map_err(|_| ServerError::invalid("update", format!("`{raw}` is not an integer")))?;
+    s.store.save_checkpoint(id, &lease, update, &body).await?;
+    Ok(axum::Json(json!({ "update": update, "bytes": body.len() })).into_response())
+}
+
+async fn get_checkpoint(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let lease = lease_header(&headers)?;
+    s.store.verify_lease(id, &lease).await?;
+    let (update, path) = s
+        .store
+        .checkpoint(id)
+        .await?
+        .ok_or_else(|| ServerError::not_found("checkpoint of run", id))?;
+    let bytes = tokio::fs::read(&path)
+        .await
+        .map_err(|e| ServerError::io(&path, e))?;
+    let mut resp = bytes.into_response();
+    resp.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/octet-stream"),
+    );
+    if let Ok(v) = HeaderValue::from_str(&update.to_string()) {
+        resp.headers_mut().insert("x-pdwlab-update", v);
+    }
+    Ok(resp)
+}
+
+async fn complete(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let l: Lease = parse_body(&body)?;
+    s.store.complete(id, &l.lease).await?;
+    tracing::info!("run {id} succeeded");
+    Ok(axum::Json(s.store.run(id).await?).into_response())
+}
+
+async fn fail(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let f: FailRequest = parse_body(&body)?;
+    let status = s.store.fail(id, &f.lease, &f.reason, f.permanent).await?;
+    tracing::warn!(
+        "run {id} attempt failed ({}): {}",
+        status.as_str(),
+        f.reason
+    );
+    Ok(axum::Json(s.store.run(id).await?).into_response())
+}
+
+async fn release(
+    State(s): Shared,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    require(&s, &headers, Role::Worker)?;
+    let id = parse_id("run", &id)?;
+    let l: Lease = parse_body(&body)?;
+    s.store.release(id, &l.lease).await?;
+    tracing::info!("run {id} released back to the queue");
+    Ok(axum::Json(s.store.run(id).await?).into_response())
+}

@@ -1,0 +1,149 @@
+//! # server — pdwlab's experiment service
+//!
+//! An axum server over a SQLite store ([`store`]): studies are submitted
+//! over REST ([`api`]), each condition × seed becomes a queued run, pull
+//! workers claim runs under leases they renew by heartbeat, stream their
+//! training logs, upload checkpoints and episodes, and complete the run. A
+//! lapsed lease puts the run back in the queue, to resume from its last
+//! checkpoint on the next worker. Tables ([`tables`]) are built from the
+//! stored episodes with `analysis`. Knows nothing of physics: the worker
+//! trains; the server keeps the books.
+#![deny(missing_docs)]
+
+pub mod api;
+pub mod error;
+pub mod openapi;
+pub mod store;
+pub mod tables;
+mod web;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+pub use error::{Result, ServerError};
+pub use store::Store;
+
+/// The two access tokens of a data directory.
+#[derive(Clone, Debug)]
+pub struct Tokens {
+    /// For submitting, cancelling and retrying.
+    pub submit: String,
+    /// For the worker protocol.
+    pub worker: String,
+}
+
+impl Tokens {
+    /// Reads `DATA/tokens/{submit,worker}`, creating them (mode 0600) on
+    /// first start.
+    pub fn load_or_create(data: &Path) -> Result<Tokens> {
+        let dir = data.join("tokens");
+        std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
+        let get = |name: &str| -> Result<String> {
+            let p = dir.join(name);
+            if p.exists() {
+                let t = std::fs::read_to_string(&p).map_err(|e| ServerError::io(&p, e))?;
+                if !t.trim().is_empty() {
+                    return Ok(t.trim().to_string());
+                }
+            }
+            let t = store::random_token()?;
+            write_private(&p, &t)?;
+            Ok(t)
+        };
+        Ok(Tokens {
+            submit: get("submit")?,
+            worker: get("worker")?,
+        })
+    }
+}
+
+fn write_private(p: &Path, text: &str) -> Result<()> {
+    use std::io::Write;
+    #[cfg(unix)]
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    o.mode(0o600);
+    let mut f = o.open(p).map_err(|e| ServerError::io(p, e))?;
+    f.write_all(text.as_bytes())
+        .map_err(|e| ServerError::io(p, e))?;
+    Ok(())
+}
+
+/// How to run the server.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Data directory: `pdwlab.sqlite`, `tokens/`, `artifacts/`.
+    pub data: PathBuf,
+    /// Address to listen on.
+    pub bind: SocketAddr,
+    /// Lease length [s]; a worker heartbeats at a third of it.
+    pub lease_seconds: u64,
+}
+
+/// A bound server: its address, tokens, and the future that serves until
+/// `shutdown` resolves.
+pub struct Bound {
+    /// The address it listens on (the port resolved if 0 was asked).
+    pub addr: SocketAddr,
+    /// The data directory's tokens.
+    pub tokens: Tokens,
+    /// Serves until shutdown.
+    pub serving: std::pin::Pin<Box<dyn Future<Output = Result<()>> + Send>>,
+}
+
+/// Opens the store, binds the address and returns the serving future.
+pub async fn bind(
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<Bound> {
+    if config.lease_seconds == 0 {
+        return Err(ServerError::invalid("lease-seconds", "must be at least 1"));
+    }
+    let store = Store::open(&config.data).await?;
+    let tokens = Tokens::load_or_create(&config.data)?;
+    let listener = tokio::net::TcpListener::bind(config.bind)
+        .await
+        .map_err(|e| ServerError::io(Path::new(&config.bind.to_string()), e))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| ServerError::io(Path::new(&config.bind.to_string()), e))?;
+    let state = Arc::new(api::AppState {
+        store,
+        tokens: tokens.clone(),
+        lease_seconds: config.lease_seconds,
+    });
+    // Lapsed leases are requeued by every claim too; this sweep keeps the
+    // dashboard honest when no worker is asking.
+    let sweeper = {
+        let state = state.clone();
+        let every = Duration::from_millis((config.lease_seconds * 1000 / 4).clamp(250, 5000));
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(every);
+            loop {
+                tick.tick().await;
+                if let Err(e) = state.store.requeue_expired().await {
+                    tracing::warn!("lease sweep: {e}");
+                }
+            }
+        })
+    };
+    let app = api::router(state).into_make_service_with_connect_info::<SocketAddr>();
+    let serving = Box::pin(async move {
+        let out = axum::serve(listener, app)
+            .with_graceful_shutdown(shutdown)
+            .await
+            .map_err(|e| ServerError::io(Path::new("(server)"), e));
+        sweeper.abort();
+        out
+    });
+    Ok(Bound {
+        addr,
+        tokens,
+        serving,
+    })
+}

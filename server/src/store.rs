@@ -1,0 +1,927 @@
+//! The SQLite store: studies, runs and their leases, curves, episodes and
+//! checkpoint files under the data directory.
+//!
+//! Every write runs in one `BEGIN IMMEDIATE` transaction behind one async
+//! lock, so a request either happens whole or not at all, and two claims can
+//! never see the same queued run. Reads use the pool concurrently (WAL).
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use locomotion::Study;
+use locomotion::run::RunSpec;
+use protocol::{
+    Claim, EpisodeRow, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo, Submitted,
+};
+use serde_json::Value;
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
+    SqliteSynchronous,
+};
+use sqlx::{Row, Sqlite, Transaction};
+use tokio::sync::Mutex;
+
+use crate::error::{Result, ServerError};
+
+/// Attempts a run gets when the submission does not say.
+pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
+
+/// The store of one data directory.
+pub struct Store {
+    pool: SqlitePool,
+    write: Mutex<()>,
+    artifacts: PathBuf,
+}
+
+/// A study to create, already parsed and checked by the caller.
+pub struct NewStudy {
+    /// The parsed definition.
+    pub study: Study,
+    /// The definition as submitted.
+    pub source: String,
+    /// `toml` or `json`.
+    pub source_format: &'static str,
+    /// The scale.
+    pub scale: String,
+    /// Seeds.
+    pub seeds: Vec<u64>,
+    /// Condition ids, in definition order.
+    pub conditions: Vec<String>,
+    /// Overrides applied to every run.
+    pub overrides: Vec<String>,
+    /// Attempts per run.
+    pub max_attempts: u32,
+}
+
+/// A study with its conditions' labels.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StudyDetail {
+    /// The listing.
+    #[serde(flatten)]
+    pub info: StudyInfo,
+    /// (id, label) per condition, in definition order.
+    pub condition_labels: Vec<(String, String)>,
+    /// Overrides applied to every run.
+    pub overrides: Vec<String>,
+    /// The definition as submitted.
+    pub source: String,
+}
+
+/// Which runs to list.
+#[derive(Clone, Debug, Default)]
+pub struct RunFilter {
+    /// Only this study's.
+    pub study: Option<i64>,
+    /// Only runs in this state.
+    pub status: Option<RunStatus>,
+}
+
+/// An episode with the run it belongs to.
+#[derive(Clone, Debug)]
+pub struct StudyEpisode {
+    /// Condition id.
+    pub condition: String,
+    /// Seed.
+    pub seed: u64,
+    /// The episode.
+    pub row: EpisodeRow,
+}
+
+fn now_s() -> i64 {
+    now_ms() / 1000
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+/// A random 128-bit token in hex (leases, access tokens).
+pub fn random_token() -> Result<String> {
+    use rand::TryRngCore;
+    let mut bytes = [0u8; 16];
+    rand::rngs::OsRng.try_fill_bytes(&mut bytes).map_err(|e| {
+        ServerError::io(
+            Path::new("(os random source)"),
+            std::io::Error::other(e.to_string()),
+        )
+    })?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+const RUN_COLUMNS: &str = "r.id, r.study_id, c.name AS condition, r.seed, r.scale, r.status, \
+     r.attempts, r.max_attempts, r.lease_holder, r.updates_done, r.updates_total, r.env_steps, \
+     r.checkpoint_update, r.elapsed_s, r.error, r.created_at, r.started_at, r.finished_at";
+
+fn run_info(row: &SqliteRow) -> Result<RunInfo> {
+    let status: String = row.try_get("status")?;
+    Ok(RunInfo {
+        id: row.try_get("id")?,
+        study: row.try_get("study_id")?,
+        condition: row.try_get("condition")?,
+        seed: row.try_get::<i64, _>("seed")? as u64,
+        scale: row.try_get("scale")?,
+        status: RunStatus::parse(&status)
+            .ok_or_else(|| ServerError::Conflict(format!("stored status `{status}` unknown")))?,
+        attempts: row.try_get("attempts")?,
+        max_attempts: row.try_get("max_attempts")?,
+        worker: row.try_get("lease_holder")?,
+        updates_done: row.try_get("updates_done")?,
+        updates_total: row.try_get("updates_total")?,
+        env_steps: row.try_get("env_steps")?,
+        checkpoint_update: row.try_get("checkpoint_update")?,
+        elapsed_s: row.try_get("elapsed_s")?,
+        error: row.try_get("error")?,
+        created_at: row.try_get("created_at")?,
+        started_at: row.try_get("started_at")?,
+        finished_at: row.try_get("finished_at")?,
+    })
+}
+
+fn json_text(v: &impl serde::Serialize) -> Result<String> {
+    serde_json::to_string(v).map_err(|e| ServerError::invalid("(json)", e.to_string()))
+}
+
+/// Runs `$body` (which sees `$tx: &mut Transaction`) in one
+/// `BEGIN IMMEDIATE` transaction behind the store's write lock; commits
+/// when it returns `Ok`, rolls back (on drop) when it returns `Err`.
+macro_rules! write_tx {
+    ($store:ident, |$tx:ident| $body:block) => {{
+        let _guard = $store.write.lock().await;
+        let mut transaction = $store.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let out: Result<_> = {
+            let $tx = &mut transaction;
+            async { $body }.await
+        };
+        let out = out?;
+        transaction.commit().await?;
+        Ok::<_, ServerError>(out)
+    }};
+}
+
+impl Store {
+    /// Opens (creating if needed) `DATA/pdwlab.sqlite` and applies the migrations.
+    pub async fn open(data: &Path) -> Result<Store> {
+        std::fs::create_dir_all(data).map_err(|e| ServerError::io(data, e))?;
+        let artifacts = data.join("artifacts");
+        std::fs::create_dir_all(&artifacts).map_err(|e| ServerError::io(&artifacts, e))?;
+        let file = data.join("pdwlab.sqlite");
+        let options = SqliteConnectOptions::from_str("sqlite:")?
+            .filename(&file)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .foreign_keys(true)
+            .busy_timeout(Duration::from_secs(30));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(options)
+            .await?;
+        sqlx::migrate!("../migrations").run(&pool).await?;
+        Ok(Store {
+            pool,
+            write: Mutex::new(()),
+            artifacts,
+        })
+    }
+
+    /// Whether the database answers.
+    pub async fn healthy(&self) -> bool {
+        sqlx::query("SELECT 1").execute(&self.pool).await.is_ok()
+    }
+
+    /// Creates a study, its conditions and one queued run per (condition, seed).
+    pub async fn create_study(&self, new: NewStudy) -> Result<Submitted> {
+        // Resolve every run before writing anything: a bad override or
+        // scale fails the whole submission.
+        let mut specs = Vec::new();
+        for c in &new.conditions {
+            for &seed in &new.seeds {
+                let spec = RunSpec::resolve(&new.study, c, &new.scale, seed, &new.overrides)
+                    .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+                specs.push(spec);
+            }
+        }
+        let definition = json_text(&new.study)?;
+        let seeds = json_text(&new.seeds)?;
+        let overrides = json_text(&new.overrides)?;
+        let created = now_s();
+        write_tx!(self, |tx| {
+            let study_id: i64 = sqlx::query(
+                "INSERT INTO studies (name, title, scale, source, source_format, definition, \
+                 seeds, overrides, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+            )
+            .bind(&new.study.name)
+            .bind(&new.study.title)
+            .bind(&new.scale)
+            .bind(&new.source)
+            .bind(new.source_format)
+            .bind(&definition)
+            .bind(&seeds)
+            .bind(&overrides)
+            .bind(created)
+            .fetch_one(&mut **tx)
+            .await?
+            .try_get(0)?;
+            let mut condition_ids = std::collections::HashMap::new();
+            for (position, id) in new.conditions.iter().enumerate() {
+                let cond = new
+                    .study
+                    .condition(id)
+                    .map_err(|e| ServerError::invalid("conditions", e.to_string()))?;
+                let cid: i64 = sqlx::query(
+                    "INSERT INTO conditions (study_id, position, name, label, spec) \
+                     VALUES (?, ?, ?, ?, ?) RETURNING id",
+                )
+                .bind(study_id)
+                .bind(position as i64)
+                .bind(id)
+                .bind(&cond.label)
+                .bind(json_text(cond)?)
+                .fetch_one(&mut **tx)
+                .await?
+                .try_get(0)?;
+                condition_ids.insert(id.clone(), cid);
+            }
+            for spec in &specs {
+                let cid = condition_ids[&spec.condition_id];
+                sqlx::query(
+                    "INSERT INTO runs (study_id, condition_id, seed, scale, spec, max_attempts, \
+                     updates_total, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                )
+                .bind(study_id)
+                .bind(cid)
+                .bind(spec.seed as i64)
+                .bind(&spec.scale_name)
+                .bind(json_text(spec)?)
+                .bind(new.max_attempts as i64)
+                .bind(spec.scale.updates as i64)
+                .bind(created)
+                .execute(&mut **tx)
+                .await?;
+            }
+            Ok(Submitted {
+                study: study_id,
+                runs: specs.len(),
+            })
+        })
+    }
+
+    async fn progress(&self, study: i64) -> Result<(Progress, Option<i64>)> {
+        let rows = sqlx::query(
+            "SELECT status, COUNT(*) AS n, MAX(finished_at) AS last FROM runs \
+             WHERE study_id = ? GROUP BY status",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut p = Progress::default();
+        let mut last = None::<i64>;
+        for r in rows {
+            let status: String = r.try_get("status")?;
+            let n: i64 = r.try_get("n")?;
+            let l: Option<i64> = r.try_get("last")?;
+            last = last.max(l);
+            match RunStatus::parse(&status) {
+                Some(RunStatus::Queued) => p.queued = n,
+                Some(RunStatus::Running) => p.running = n,
+                Some(RunStatus::Succeeded) => p.succeeded = n,
+                Some(RunStatus::Failed) => p.failed = n,
+                Some(RunStatus::Cancelled) => p.cancelled = n,
+                None => {}
+            }
+        }
+        let finished = (p.total() > 0 && p.ended() == p.total())
+            .then_some(last)
+            .flatten();
+        Ok((p, finished))
+    }
+
+    async fn study_info(&self, row: &SqliteRow) -> Result<StudyInfo> {
+        let id: i64 = row.try_get("id")?;
+        let conditions: Vec<String> =
+            sqlx::query_scalar("SELECT name FROM conditions WHERE study_id = ? ORDER BY position")
+                .bind(id)
+                .fetch_all(&self.pool)
+                .await?;
+        let seeds: String = row.try_get("seeds")?;
+        let (progress, finished_at) = self.progress(id).await?;
+        Ok(StudyInfo {
+            id,
+            name: row.try_get("name")?,
+            title: row.try_get("title")?,
+            scale: row.try_get("scale")?,
+            conditions,
+            seeds: serde_json::from_str(&seeds).unwrap_or_default(),
+            progress,
+            created_at: row.try_get("created_at")?,
+            finished_at,
+        })
+    }
+
+    /// Every study, newest first.
+    pub async fn studies(&self) -> Result<Vec<StudyInfo>> {
+        let rows = sqlx::query("SELECT * FROM studies ORDER BY id DESC")
+            .fetch_all(&self.pool)
+            .await?;
+        let mut out = Vec::with_capacity(rows.len());
+        for r in &rows {
+            out.push(self.study_info(r).await?);
+        }
+        Ok(out)
+    }
+
+    /// One study.
+    pub async fn study(&self, id: i64) -> Result<StudyDetail> {
+        let row = sqlx::query("SELECT * FROM studies WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| ServerError::not_found("study", id))?;
+        let info = self.study_info(&row).await?;
+        let labels =
+            sqlx::query("SELECT name, label FROM conditions WHERE study_id = ? ORDER BY position")
+                .bind(id)
+                .fetch_all(&self.pool)
+                .await?
+                .iter()
+                .map(|r| Ok((r.try_get("name")?, r.try_get("label")?)))
+                .collect::<Result<Vec<(String, String)>>>()?;
+        let overrides: String = row.try_get("overrides")?;
+        Ok(StudyDetail {
+            info,
+            condition_labels: labels,
+            overrides: serde_json::from_str(&overrides).unwrap_or_default(),
+            source: row.try_get("source")?,
+        })
+    }
+
+    /// The parsed definition of a study.
+    pub async fn study_definition(&self, id: i64) -> Result<Study> {
+        let text: String = sqlx::query_scalar("SELECT definition FROM studies WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| ServerError::not_found("study", id))?;
+        serde_json::from_str(&text)
+            .map_err(|e| ServerError::Conflict(format!("stored definition unreadable: {e}")))
+    }
+
+    /// Runs, by id.
+    pub async fn runs(&self, filter: &RunFilter) -> Result<Vec<RunInfo>> {
+        let sql = format!(
+            "SELECT {RUN_COLUMNS} FROM runs r JOIN conditions c ON c.id = r.condition_id \
+             WHERE (?1 IS NULL OR r.study_id = ?1) AND (?2 IS NULL OR r.status = ?2) \
+             ORDER BY r.id"
+        );
+        let rows = sqlx::query(&sql)
+            .bind(filter.study)
+            .bind(filter.status.map(RunStatus::as_str))
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(run_info).collect()
+    }
+
+    /// One run.
+    pub async fn run(&self, id: i64) -> Result<RunInfo> {
+        let sql = format!(
+            "SELECT {RUN_COLUMNS} FROM runs r JOIN conditions c ON c.id = r.condition_id \
+             WHERE r.id = ?"
+        );
+        let row = sqlx::query(&sql)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| ServerError::not_found("run", id))?;
+        run_info(&row)
+    }
+
+    async fn status_in(
+        tx: &mut Transaction<'static, Sqlite>,
+        id: i64,
+    ) -> Result<(RunStatus, Option<String>)> {
+        let row = sqlx::query("SELECT status, lease_token FROM runs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut **tx)
+            .await?
+            .ok_or_else(|| ServerError::not_found("run", id))?;
+        let s: String = row.try_get("status")?;
+        let status = RunStatus::parse(&s)
+            .ok_or_else(|| ServerError::Conflict(format!("stored status `{s}` unknown")))?;
+        Ok((status, row.try_get("lease_token")?))
+    }
+
+    /// Cancels a queued or running run (its worker learns at its next heartbeat).
+    pub async fn cancel(&self, id: i64) -> Result<RunInfo> {
+        write_tx!(self, |tx| {
+            let (status, _) = Self::status_in(tx, id).await?;
+            if status.is_final() {
+                return Err(ServerError::Conflict(format!(
+                    "run {id} is already {}; only queued or running runs can be cancelled",
+                    status.as_str()
+                )));
+            }
+            sqlx::query(
+                "UPDATE runs SET status = 'cancelled', lease_holder = NULL, lease_token = NULL, \
+                 lease_expires_ms = NULL, finished_at = ? WHERE id = ?",
+            )
+            .bind(now_s())
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })?;
+        self.run(id).await
+    }
+
+    /// Puts a failed or cancelled run back in the queue with fresh attempts;
+    /// it resumes from its last checkpoint.
+    pub async fn retry(&self, id: i64) -> Result<RunInfo> {
+        write_tx!(self, |tx| {
+            let (status, _) = Self::status_in(tx, id).await?;
+            if !matches!(status, RunStatus::Failed | RunStatus::Cancelled) {
+                return Err(ServerError::Conflict(format!(
+                    "run {id} is {}; only failed or cancelled runs can be retried",
+                    status.as_str()
+                )));
+            }
+            sqlx::query(
+                "UPDATE runs SET status = 'queued', attempts = 0, error = NULL, \
+                 finished_at = NULL WHERE id = ?",
+            )
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })?;
+        self.run(id).await
+    }
+
+    /// Puts runs whose lease lapsed back in the queue, or fails them when
+    /// their attempts are spent. Returns how many it touched.
+    pub async fn requeue_expired(&self) -> Result<u64> {
+        write_tx!(self, |tx| { Self::requeue_expired_in(tx).await })
+    }
+
+    async fn requeue_expired_in(tx: &mut Transaction<'static, Sqlite>) -> Result<u64> {
+        let now = now_ms();
+        let failed = sqlx::query(
+            "UPDATE runs SET status = 'failed', lease_holder = NULL, lease_token = NULL, \
+             lease_expires_ms = NULL, finished_at = ?, \
+             error = 'the worker stopped answering (lease lapsed) on each of the ' \
+                     || attempts || ' attempts allowed' \
+             WHERE status = 'running' AND lease_expires_ms < ? AND attempts >= max_attempts",
+        )
+        .bind(now / 1000)
+        .bind(now)
+        .execute(&mut **tx)
+        .await?
+        .rows_affected();
+        let queued = sqlx::query(
+            "UPDATE runs SET status = 'queued', lease_holder = NULL, lease_token = NULL, \
+             lease_expires_ms = NULL, error = 'lease lapsed: the worker stopped answering' \
+             WHERE status = 'running' AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .execute(&mut **tx)
+        .await?
+        .rows_affected();
+        if failed + queued > 0 {
+            tracing::info!("lapsed leases: {queued} runs requeued, {failed} failed");
+        }
+        Ok(failed + queued)
+    }
+
+    /// Gives the oldest queued run to `worker` under a fresh lease. The
+    /// previous attempt's curve rows past its last checkpoint, and any
+    /// episodes, are dropped: the resumed training re-sends them.
+    pub async fn claim(&self, worker: &str, lease_seconds: u64) -> Result<Option<Claim>> {
+        let lease = random_token()?;
+        write_tx!(self, |tx| {
+            Self::requeue_expired_in(tx).await?;
+            let now = now_ms();
+            let expires = now + (lease_seconds as i64) * 1000;
+            let row = sqlx::query(
+                "UPDATE runs SET status = 'running', attempts = attempts + 1, lease_holder = ?, \
+                 lease_token = ?, lease_expires_ms = ?, started_at = COALESCE(started_at, ?) \
+                 WHERE id = (SELECT id FROM runs WHERE status = 'queued' ORDER BY id LIMIT 1) \
+                 RETURNING id, attempts, spec, checkpoint_update",
+            )
+            .bind(worker)
+            .bind(&lease)
+            .bind(expires)
+            .bind(now / 1000)
+            .fetch_optional(&mut **tx)
+            .await?;
+            let Some(row) = row else {
+                return Ok(None);
+            };
+            let run: i64 = row.try_get("id")?;
+            let checkpoint: Option<i64> = row.try_get("checkpoint_update")?;
+            let spec: String = row.try_get("spec")?;
+            sqlx::query("DELETE FROM curves WHERE run_id = ? AND \"update\" > ?")
+                .bind(run)
+                .bind(checkpoint.unwrap_or(0))
+                .execute(&mut **tx)
+                .await?;
+            sqlx::query("DELETE FROM episodes WHERE run_id = ?")
+                .bind(run)
+                .execute(&mut **tx)
+                .await?;
+            sqlx::query(
+                "UPDATE runs SET updates_done = COALESCE((SELECT MAX(\"update\") FROM curves \
+                 WHERE run_id = ?1), 0) WHERE id = ?1",
+            )
+            .bind(run)
+            .execute(&mut **tx)
+            .await?;
+            Ok(Some(Claim {
+                run,
+                attempt: row.try_get("attempts")?,
+                lease: lease.clone(),
+                lease_seconds,
+                spec: serde_json::from_str(&spec)
+                    .map_err(|e| ServerError::Conflict(format!("stored spec unreadable: {e}")))?,
+                checkpoint_update: checkpoint,
+            }))
+        })
+    }
+
+    /// Checks that `lease` still holds run `id`.
+    async fn check_lease(
+        tx: &mut Transaction<'static, Sqlite>,
+        id: i64,
+        lease: &str,
+    ) -> Result<RunStatus> {
+        let (status, token) = Self::status_in(tx, id).await?;
+        if status == RunStatus::Cancelled {
+            return Err(ServerError::Conflict(format!("run {id} was cancelled")));
+        }
+        if status != RunStatus::Running || token.as_deref() != Some(lease) {
+            return Err(ServerError::Conflict(format!(
+                "run {id}: this lease is no longer the run's (it lapsed and the run was \
+                 requeued or re-claimed); stop working on it"
+            )));
+        }
+        Ok(status)
+    }
+
+    /// Renews a lease. A cancelled run answers `cancelled: true`.
+    pub async fn heartbeat(
+        &self,
+        id: i64,
+        lease: &str,
+        lease_seconds: u64,
+    ) -> Result<HeartbeatReply> {
+        write_tx!(self, |tx| {
+            let (status, token) = Self::status_in(tx, id).await?;
+            if status == RunStatus::Cancelled {
+                return Ok(HeartbeatReply {
+                    expires_ms: 0,
+                    cancelled: true,
+                });
+            }
+            Self::check_lease(tx, id, lease).await?;
+            debug_assert_eq!(token.as_deref(), Some(lease));
+            let expires = now_ms() + (lease_seconds as i64) * 1000;
+            sqlx::query("UPDATE runs SET lease_expires_ms = ? WHERE id = ?")
+                .bind(expires)
+                .bind(id)
+                .execute(&mut **tx)
+                .await?;
+            Ok(HeartbeatReply {
+                expires_ms: expires,
+                cancelled: false,
+            })
+        })
+    }
+
+    /// Stores logged updates; an update already stored is skipped. Returns
+    /// how many rows were new.
+    pub async fn add_curve(&self, id: i64, lease: &str, rows: &[Value]) -> Result<u64> {
+        let mut parsed = Vec::with_capacity(rows.len());
+        for (i, r) in rows.iter().enumerate() {
+            let update = r
+                .get("update")
+                .and_then(Value::as_i64)
+                .filter(|u| *u >= 1)
+                .ok_or_else(|| {
+                    ServerError::invalid(
+                        format!("rows[{i}].update"),
+                        "every row needs an integer `update` ≥ 1",
+                    )
+                })?;
+            parsed.push((update, json_text(r)?, r.clone()));
+        }
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            let mut new = 0;
+            for (update, text, _) in &parsed {
+                new += sqlx::query(
+                    "INSERT OR IGNORE INTO curves (run_id, \"update\", data) VALUES (?, ?, ?)",
+                )
+                .bind(id)
+                .bind(update)
+                .bind(text)
+                .execute(&mut **tx)
+                .await?
+                .rows_affected();
+            }
+            if let Some((update, _, last)) = parsed.iter().max_by_key(|p| p.0) {
+                let f = |k: &str| last.get(k).and_then(Value::as_f64);
+                sqlx::query(
+                    "UPDATE runs SET updates_done = MAX(updates_done, ?), \
+                     env_steps = COALESCE(?, env_steps), elapsed_s = COALESCE(?, elapsed_s) \
+                     WHERE id = ?",
+                )
+                .bind(update)
+                .bind(f("env_steps").map(|v| v as i64))
+                .bind(f("elapsed_s"))
+                .bind(id)
+                .execute(&mut **tx)
+                .await?;
+            }
+            Ok(new)
+        })
+    }
+
+    /// Stores evaluation episodes; one already stored is skipped.
+    pub async fn add_episodes(&self, id: i64, lease: &str, rows: &[EpisodeRow]) -> Result<u64> {
+        for (i, r) in rows.iter().enumerate() {
+            if r.protocol.is_empty() {
+                return Err(ServerError::invalid(
+                    format!("rows[{i}].protocol"),
+                    "must not be empty",
+                ));
+            }
+            if !r.speed.is_finite() {
+                return Err(ServerError::invalid(
+                    format!("rows[{i}].speed"),
+                    "must be a finite number",
+                ));
+            }
+            if r.episode < 0 {
+                return Err(ServerError::invalid(
+                    format!("rows[{i}].episode"),
+                    "must be ≥ 0",
+                ));
+            }
+            if !r.record.is_object() {
+                return Err(ServerError::invalid(
+                    format!("rows[{i}].record"),
+                    "must be an object",
+                ));
+            }
+        }
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            let mut new = 0;
+            for r in rows {
+                new += sqlx::query(
+                    "INSERT OR IGNORE INTO episodes (run_id, protocol, speed, episode, data) \
+                     VALUES (?, ?, ?, ?, ?)",
+                )
+                .bind(id)
+                .bind(&r.protocol)
+                .bind(r.speed)
+                .bind(r.episode)
+                .bind(json_text(&r.record)?)
+                .execute(&mut **tx)
+                .await?
+                .rows_affected();
+            }
+            Ok(new)
+        })
+    }
+
+    /// Writes a checkpoint file and makes it the run's resume point.
+    pub async fn save_checkpoint(
+        &self,
+        id: i64,
+        lease: &str,
+        update: i64,
+        bytes: &[u8],
+    ) -> Result<()> {
+        if update < 1 {
+            return Err(ServerError::invalid("update", "must be ≥ 1"));
+        }
+        if bytes.is_empty() {
+            return Err(ServerError::invalid("body", "the checkpoint is empty"));
+        }
+        let dir = self.artifacts.join(format!("run-{id}"));
+        let path = dir.join(format!("checkpoint-{update:08}.safetensors"));
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
+            // Written beside, then renamed: a reader never sees half a file.
+            let tmp = path.with_extension("partial");
+            std::fs::write(&tmp, bytes).map_err(|e| ServerError::io(&tmp, e))?;
+            std::fs::rename(&tmp, &path).map_err(|e| ServerError::io(&path, e))?;
+            sqlx::query(
+                "INSERT INTO artifacts (run_id, kind, \"update\", path, bytes, created_at) \
+                 VALUES (?, 'checkpoint', ?, ?, ?, ?) ON CONFLICT (run_id, kind, \"update\") \
+                 DO UPDATE SET path = excluded.path, bytes = excluded.bytes",
+            )
+            .bind(id)
+            .bind(update)
+            .bind(path.display().to_string())
+            .bind(bytes.len() as i64)
+            .bind(now_s())
+            .execute(&mut **tx)
+            .await?;
+            sqlx::query(
+                "UPDATE runs SET checkpoint_update = MAX(COALESCE(checkpoint_update, 0), ?) \
+                 WHERE id = ?",
+            )
+            .bind(update)
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })?;
+        // Older checkpoints of the run are no longer resume points.
+        let old = sqlx::query(
+            "SELECT path FROM artifacts WHERE run_id = ? AND kind = 'checkpoint' AND \"update\" < ?",
+        )
+        .bind(id)
+        .bind(update)
+        .fetch_all(&self.pool)
+        .await?;
+        for r in old {
+            let p: String = r.try_get("path")?;
+            let _ = std::fs::remove_file(&p);
+        }
+        write_tx!(self, |tx| {
+            sqlx::query(
+                "DELETE FROM artifacts WHERE run_id = ? AND kind = 'checkpoint' AND \"update\" < ?",
+            )
+            .bind(id)
+            .bind(update)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })
+    }
+
+    /// The run's latest checkpoint: (update, file).
+    pub async fn checkpoint(&self, id: i64) -> Result<Option<(i64, PathBuf)>> {
+        let row = sqlx::query(
+            "SELECT \"update\", path FROM artifacts WHERE run_id = ? AND kind = 'checkpoint' \
+             ORDER BY \"update\" DESC LIMIT 1",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(|r| -> Result<(i64, PathBuf)> {
+            let p: String = r.try_get("path")?;
+            Ok((r.try_get("update")?, PathBuf::from(p)))
+        })
+        .transpose()
+    }
+
+    /// Checks a worker's lease without changing anything.
+    pub async fn verify_lease(&self, id: i64, lease: &str) -> Result<()> {
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await.map(|_| ())
+        })
+    }
+
+    /// Marks a run succeeded.
+    pub async fn complete(&self, id: i64, lease: &str) -> Result<()> {
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            sqlx::query(
+                "UPDATE runs SET status = 'succeeded', lease_holder = NULL, lease_token = NULL, \
+                 lease_expires_ms = NULL, error = NULL, finished_at = ? WHERE id = ?",
+            )
+            .bind(now_s())
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })
+    }
+
+    /// Records a failed attempt: back to the queue while attempts remain
+    /// (and the failure is not permanent), failed otherwise.
+    pub async fn fail(
+        &self,
+        id: i64,
+        lease: &str,
+        reason: &str,
+        permanent: bool,
+    ) -> Result<RunStatus> {
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            let row = sqlx::query("SELECT attempts, max_attempts FROM runs WHERE id = ?")
+                .bind(id)
+                .fetch_one(&mut **tx)
+                .await?;
+            let (attempts, max): (i64, i64) = (row.try_get(0)?, row.try_get(1)?);
+            let status = if permanent || attempts >= max {
+                RunStatus::Failed
+            } else {
+                RunStatus::Queued
+            };
+            let error = if status == RunStatus::Failed {
+                format!("attempt {attempts} of {max}: {reason}")
+            } else {
+                format!("attempt {attempts} of {max} failed, retrying: {reason}")
+            };
+            sqlx::query(
+                "UPDATE runs SET status = ?, lease_holder = NULL, lease_token = NULL, \
+                 lease_expires_ms = NULL, error = ?, finished_at = ? WHERE id = ?",
+            )
+            .bind(status.as_str())
+            .bind(error)
+            .bind((status == RunStatus::Failed).then(now_s))
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(status)
+        })
+    }
+
+    /// Gives a run back without counting the attempt (a worker shutting
+    /// down after checkpointing).
+    pub async fn release(&self, id: i64, lease: &str) -> Result<()> {
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            sqlx::query(
+                "UPDATE runs SET status = 'queued', attempts = MAX(attempts - 1, 0), \
+                 lease_holder = NULL, lease_token = NULL, lease_expires_ms = NULL WHERE id = ?",
+            )
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })
+    }
+
+    /// The run's logged updates, in order.
+    pub async fn curve(&self, id: i64) -> Result<Vec<Value>> {
+        self.run(id).await?;
+        let rows: Vec<String> =
+            sqlx::query_scalar("SELECT data FROM curves WHERE run_id = ? ORDER BY \"update\"")
+                .bind(id)
+                .fetch_all(&self.pool)
+                .await?;
+        Ok(rows
+            .iter()
+            .filter_map(|t| serde_json::from_str(t).ok())
+            .collect())
+    }
+
+    /// The run's evaluation episodes.
+    pub async fn episodes(&self, id: i64) -> Result<Vec<EpisodeRow>> {
+        self.run(id).await?;
+        let rows = sqlx::query(
+            "SELECT protocol, speed, episode, data FROM episodes WHERE run_id = ? \
+             ORDER BY protocol, speed, episode",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(episode_row).collect()
+    }
+
+    /// Every episode of a study's succeeded runs.
+    pub async fn study_episodes(&self, study: i64) -> Result<Vec<StudyEpisode>> {
+        let rows = sqlx::query(
+            "SELECT c.name AS condition, r.seed, e.protocol, e.speed, e.episode, e.data \
+             FROM episodes e JOIN runs r ON r.id = e.run_id JOIN conditions c ON c.id = \
+             r.condition_id WHERE r.study_id = ? AND r.status = 'succeeded' \
+             ORDER BY c.position, r.seed, e.protocol, e.speed, e.episode",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(StudyEpisode {
+                    condition: r.try_get("condition")?,
+                    seed: r.try_get::<i64, _>("seed")? as u64,
+                    row: episode_row(r)?,
+                })
+            })
+            .collect()
+    }
+
+    /// Condition (id, label) of a study, in definition order.
+    pub async fn condition_labels(&self, study: i64) -> Result<Vec<(String, String)>> {
+        Ok(self.study(study).await?.condition_labels)
+    }
+}
+
+fn episode_row(r: &SqliteRow) -> Result<EpisodeRow> {
+    let data: String = r.try_get("data")?;
+    Ok(EpisodeRow {
+        protocol: r.try_get("protocol")?,
+        speed: r.try_get("speed")?,
+        episode: r.try_get("episode")?,
+        record: serde_json::from_str(&data).unwrap_or(Value::Null),
+    })
+}

@@ -1,0 +1,301 @@
+//! The study's tables, built from its stored episodes with `analysis`.
+//!
+//! Seeds are the unit of replication (Sec. IV-D): each seed's episodes are
+//! averaged first, then conditions are reported as mean ± s.d. across
+//! seeds, and contrasts are paired over seeds.
+
+use std::collections::BTreeMap;
+
+use analysis::describe::{mean_sd, percent_change};
+use analysis::report::{Cell, Column, Table};
+use analysis::ttest::{self, Alternative};
+use serde_json::Value;
+
+use crate::store::StudyEpisode;
+
+/// The fixed-speed evaluation protocol's name in episode rows.
+pub const FIXED_SPEED: &str = "fixed_speed";
+
+/// Tables every study offers, with what each holds.
+pub const TABLES: [(&str, &str); 2] = [
+    (
+        "summary",
+        "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
+         its positive/negative split, gait symmetry (mean ± s.d. across seeds)",
+    ),
+    (
+        "cot_vs_baseline",
+        "CoT of each condition against the first (baseline) condition at each commanded speed: \
+         reduction and paired t-test over seeds",
+    ),
+];
+
+/// Per-seed means of one condition at one speed.
+#[derive(Default)]
+struct SeedMeans {
+    survival: Vec<f64>,
+    tracking: Vec<f64>,
+    speed: Vec<f64>,
+    cot: BTreeMap<u64, f64>,
+    cot_pos: Vec<f64>,
+    cot_neg: Vec<f64>,
+    symmetry: Vec<f64>,
+}
+
+fn mean(xs: &[f64]) -> Option<f64> {
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+fn field(r: &Value, k: &str) -> Option<f64> {
+    r.get(k).and_then(Value::as_f64).filter(|v| v.is_finite())
+}
+
+/// Groups the fixed-speed episodes: (condition, speed in mm/s) → per-seed means.
+fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
+    let mut by_seed: BTreeMap<(String, i64, u64), Vec<&Value>> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == FIXED_SPEED) {
+        let speed_mm = (e.row.speed * 1000.0).round() as i64;
+        by_seed
+            .entry((e.condition.clone(), speed_mm, e.seed))
+            .or_default()
+            .push(&e.row.record);
+    }
+    let mut out: BTreeMap<(String, i64), SeedMeans> = BTreeMap::new();
+    for ((cond, speed, seed), recs) in by_seed {
+        let g = out.entry((cond, speed)).or_default();
+        let all = |k: &str| -> Vec<f64> { recs.iter().filter_map(|r| field(r, k)).collect() };
+        let survived: Vec<f64> = recs
+            .iter()
+            .map(|r| {
+                let fell = r.get("terminated").and_then(Value::as_bool).unwrap_or(true);
+                if fell { 0.0 } else { 1.0 }
+            })
+            .collect();
+        g.survival.extend(mean(&survived));
+        g.tracking.extend(mean(&all("tracking_error")));
+        g.speed.extend(mean(&all("mean_speed")));
+        if let Some(c) = mean(&all("cot")) {
+            g.cot.insert(seed, c);
+        }
+        g.cot_pos.extend(mean(&all("cot_pos")));
+        g.cot_neg.extend(mean(&all("cot_neg")));
+        g.symmetry.extend(mean(&all("gait_symmetry")));
+    }
+    out
+}
+
+fn ms(xs: &[f64]) -> Cell {
+    mean_sd(xs).map(Cell::MeanSd).unwrap_or(Cell::Missing)
+}
+
+/// Builds table `name`, or None for an unknown name.
+pub fn build(
+    name: &str,
+    study: &str,
+    labels: &[(String, String)],
+    episodes: &[StudyEpisode],
+) -> Option<Table> {
+    let groups = group(episodes);
+    let speeds: Vec<i64> = {
+        let mut s: Vec<i64> = groups.keys().map(|(_, v)| *v).collect();
+        s.sort_unstable();
+        s.dedup();
+        s
+    };
+    match name {
+        "summary" => {
+            let columns = vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("speed", "$v^*$ [m/s]", 1),
+                Column::new("seeds", "Seeds", 0),
+                Column::new("survival", "Survival", 2),
+                Column::new("tracking_error", "$|v-v^*|$ [m/s]", 3),
+                Column::new("mean_speed", "$\\bar v$ [m/s]", 3),
+                Column::new("cot", "CoT", 3),
+                Column::new("cot_pos", "CoT$^+$", 3),
+                Column::new("cot_neg", "CoT$^-$", 3),
+                Column::new("gait_symmetry", "Symmetry", 2),
+            ];
+            let mut rows = Vec::new();
+            for (id, label) in labels {
+                for &s in &speeds {
+                    let Some(g) = groups.get(&(id.clone(), s)) else {
+                        continue;
+                    };
+                    let cot: Vec<f64> = g.cot.values().copied().collect();
+                    rows.push(vec![
+                        Cell::Text(label.clone()),
+                        Cell::Number(s as f64 / 1000.0),
+                        Cell::Count(g.survival.len() as i64),
+                        ms(&g.survival),
+                        ms(&g.tracking),
+                        ms(&g.speed),
+                        ms(&cot),
+                        ms(&g.cot_pos),
+                        ms(&g.cot_neg),
+                        ms(&g.symmetry),
+                    ]);
+                }
+            }
+            Some(Table {
+                name: format!("{study}_summary"),
+                caption: format!(
+                    "{study}: evaluation under nominal dynamics at fixed commanded speeds \
+                     (mean ± s.d. across seeds; CoT over episodes of at least 0.5 m)"
+                ),
+                columns,
+                rows,
+            })
+        }
+        "cot_vs_baseline" => {
+            let columns = vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("speed", "$v^*$ [m/s]", 1),
+                Column::new("pairs", "Seeds", 0),
+                Column::new("baseline_cot", "CoT (baseline)", 3),
+                Column::new("cot", "CoT", 3),
+                Column::new("reduction_pct", "Reduction [\\%]", 1),
+                Column::new("t", "$t$", 2),
+                Column::new("p", "$p$", 4),
+                Column::new("significance", "", 0),
+            ];
+            let mut rows = Vec::new();
+            let Some((base_id, base_label)) = labels.first() else {
+                return Some(Table {
+                    name: format!("{study}_cot_vs_baseline"),
+                    caption: String::new(),
+                    columns,
+                    rows,
+                });
+            };
+            for (id, label) in labels.iter().skip(1) {
+                for &s in &speeds {
+                    let (Some(b), Some(c)) = (
+                        groups.get(&(base_id.clone(), s)),
+                        groups.get(&(id.clone(), s)),
+                    ) else {
+                        continue;
+                    };
+                    // Paired over the seeds both conditions have.
+                    let pairs: Vec<(f64, f64)> = c
+                        .cot
+                        .iter()
+                        .filter_map(|(seed, v)| b.cot.get(seed).map(|bv| (*v, *bv)))
+                        .collect();
+                    let (cv, bv): (Vec<f64>, Vec<f64>) = pairs.iter().copied().unzip();
+                    let (bm, cm) = (mean(&bv), mean(&cv));
+                    let reduction = match (bm, cm) {
+                        (Some(bm), Some(cm)) => percent_change(bm, cm).ok().map(|p| -p),
+                        _ => None,
+                    };
+                    // One-sided: does the condition lower CoT (Sec. V-A)?
+                    let test = ttest::paired(&cv, &bv, Alternative::Less, 0.95).ok();
+                    let num = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
+                    rows.push(vec![
+                        Cell::Text(label.clone()),
+                        Cell::Number(s as f64 / 1000.0),
+                        Cell::Count(pairs.len() as i64),
+                        ms(&bv),
+                        ms(&cv),
+                        num(reduction),
+                        num(test.as_ref().map(|t| t.t).filter(|t| t.is_finite())),
+                        num(test.as_ref().map(|t| t.p).filter(|p| p.is_finite())),
+                        Cell::Text(
+                            test.as_ref()
+                                .map(|t| ttest::stars(t.p).to_string())
+                                .unwrap_or_default(),
+                        ),
+                    ]);
+                }
+            }
+            Some(Table {
+                name: format!("{study}_cot_vs_baseline"),
+                caption: format!(
+                    "{study}: CoT reduction relative to {base_label} (paired over seeds; \
+                     one-sided paired t-test, H1: lower CoT; * p < 0.05, ** p < 0.01, \
+                     *** p < 0.001)"
+                ),
+                columns,
+                rows,
+            })
+        }
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::EpisodeRow;
+    use serde_json::json;
+
+    fn ep(condition: &str, seed: u64, speed: f64, i: i64, cot: f64, fell: bool) -> StudyEpisode {
+        StudyEpisode {
+            condition: condition.into(),
+            seed,
+            row: EpisodeRow {
+                protocol: FIXED_SPEED.into(),
+                speed,
+                episode: i,
+                record: json!({
+                    "terminated": fell, "tracking_error": 0.1, "mean_speed": speed,
+                    "cot": cot, "cot_pos": cot * 0.6, "cot_neg": cot * 0.4,
+                    "gait_symmetry": 0.9,
+                }),
+            },
+        }
+    }
+
+    fn labels() -> Vec<(String, String)> {
+        vec![
+            ("flat".into(), "Flat".into()),
+            ("pdw".into(), "Slope + VB + PW".into()),
+        ]
+    }
+
+    #[test]
+    fn summary_averages_seeds_first_then_reports_mean_and_sd() {
+        // Seed 1 has two episodes (CoT 0.4 and 0.6 → 0.5), seed 2 one (0.7):
+        // across seeds mean 0.6, s.d. √0.02.
+        let eps = vec![
+            ep("flat", 1, 1.0, 0, 0.4, false),
+            ep("flat", 1, 1.0, 1, 0.6, true),
+            ep("flat", 2, 1.0, 0, 0.7, false),
+        ];
+        let t = build("summary", "forward", &labels(), &eps).unwrap();
+        assert_eq!(t.rows.len(), 1);
+        let row = &t.rows[0];
+        assert_eq!(row[0], Cell::Text("Flat".into()));
+        assert_eq!(row[2], Cell::Count(2));
+        let Cell::MeanSd(cot) = &row[6] else {
+            panic!("{row:?}")
+        };
+        assert!((cot.mean - 0.6).abs() < 1e-12 && (cot.sd - 0.02f64.sqrt()).abs() < 1e-12);
+        // Survival per seed: 0.5 and 1.0.
+        let Cell::MeanSd(surv) = &row[3] else {
+            panic!()
+        };
+        assert!((surv.mean - 0.75).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cot_vs_baseline_pairs_seeds_and_reports_the_reduction() {
+        let mut eps = Vec::new();
+        for (seed, base, new) in [(1, 0.60, 0.54), (2, 0.62, 0.55), (3, 0.58, 0.53)] {
+            eps.push(ep("flat", seed, 1.0, 0, base, false));
+            eps.push(ep("pdw", seed, 1.0, 0, new, false));
+        }
+        let t = build("cot_vs_baseline", "forward", &labels(), &eps).unwrap();
+        assert_eq!(t.rows.len(), 1);
+        let r = &t.rows[0];
+        assert_eq!(r[2], Cell::Count(3));
+        let Cell::Number(red) = r[5] else { panic!() };
+        assert!(
+            (red - 100.0 * (0.60 - 1.62 / 3.0) / 0.60).abs() < 1e-9,
+            "{red}"
+        );
+        let Cell::Number(p) = r[7] else { panic!() };
+        assert!(p < 0.05, "{p}");
+        assert!(build("nope", "forward", &labels(), &eps).is_none());
+    }
+}

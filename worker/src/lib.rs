@@ -1,0 +1,367 @@
+//! # worker — the run loop: claim → train → checkpoint → evaluate → report
+//!
+//! A pull worker: it asks the server for the oldest queued run, trains it
+//! with `locomotion` in a local directory (resuming from the server's
+//! checkpoint when the run was started elsewhere), renews its lease by
+//! heartbeat from a second thread, streams the training log, uploads each
+//! checkpoint, evaluates the policy under nominal dynamics and uploads one
+//! record per episode, then completes the run. Every record carries an
+//! idempotence key, so a batch re-sent after a lost answer is not stored
+//! twice. A stop request (SIGTERM) ends the current update, checkpoints,
+//! uploads and releases the run. Knows nothing of SQL.
+#![deny(missing_docs)]
+
+pub mod client;
+pub mod error;
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use locomotion::EpisodeSummary;
+use locomotion::run::{self, Checkpointed, RunDir, RunSpec, UpdateLog};
+use locomotion::spec::CommandSet;
+use protocol::{Claim, EpisodeRow};
+use serde_json::Value;
+
+pub use client::Client;
+pub use error::{Result, WorkerError};
+
+/// The fixed-speed evaluation protocol's name in episode rows (Sec. V-A).
+pub const FIXED_SPEED: &str = "fixed_speed";
+
+/// How a worker runs.
+#[derive(Clone, Debug)]
+pub struct WorkerConfig {
+    /// Server base URL (`http://127.0.0.1:8700`).
+    pub server: String,
+    /// The worker token.
+    pub token: String,
+    /// Where runs are trained (one `run-ID` directory each).
+    pub work_dir: PathBuf,
+    /// Threads for simulation and training.
+    pub threads: usize,
+    /// Name reported to the server.
+    pub name: String,
+    /// Pause between claims while nothing is queued.
+    pub poll: Duration,
+    /// Exit when a claim finds nothing queued.
+    pub exit_when_idle: bool,
+}
+
+/// Why the worker loop ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// A stop was requested (its run, if any, was checkpointed and released).
+    Stopped,
+    /// Nothing was queued and `exit_when_idle` was set.
+    Idle,
+}
+
+/// The default worker name: host and process id.
+pub fn default_name() -> String {
+    let host = std::env::var("HOSTNAME")
+        .ok()
+        .or_else(|| std::fs::read_to_string("/etc/hostname").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "worker".into());
+    format!("{host}-{}", std::process::id())
+}
+
+fn sleep_unless(stop: &AtomicBool, d: Duration) {
+    let end = Instant::now() + d;
+    while Instant::now() < end && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50).min(end - Instant::now()));
+    }
+}
+
+/// Claims and works runs until `stop` is set (or, with `exit_when_idle`,
+/// nothing is queued).
+pub fn run(config: &WorkerConfig, stop: &AtomicBool) -> Result<Exit> {
+    let client = Client::new(&config.server, &config.token);
+    std::fs::create_dir_all(&config.work_dir).map_err(|e| io(&config.work_dir, e))?;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(Exit::Stopped);
+        }
+        match client.claim(&config.name)? {
+            None if config.exit_when_idle => return Ok(Exit::Idle),
+            None => sleep_unless(stop, config.poll),
+            Some(claim) => {
+                tracing::info!(
+                    "run {} claimed (attempt {}, checkpoint {:?})",
+                    claim.run,
+                    claim.attempt,
+                    claim.checkpoint_update
+                );
+                work(&client, config, &claim, stop)?;
+            }
+        }
+    }
+}
+
+fn io(p: &Path, e: std::io::Error) -> WorkerError {
+    WorkerError::Io {
+        path: p.display().to_string(),
+        source: e,
+    }
+}
+
+/// What ended a run's attempt on this worker.
+#[derive(Default)]
+struct Signals {
+    /// The server gave the run to someone else (lease lapsed).
+    lost: AtomicBool,
+    /// A user cancelled the run.
+    cancelled: AtomicBool,
+    /// The attempt is over: the heartbeat thread stops.
+    done: AtomicBool,
+}
+
+/// One claimed run. Errors returned here end the worker (the server is
+/// gone or refuses the token); a run's own failure is reported and is not
+/// an error of the worker.
+fn work(client: &Client, config: &WorkerConfig, claim: &Claim, stop: &AtomicBool) -> Result<()> {
+    let run_id = claim.run;
+    let lease = claim.lease.as_str();
+    let spec: RunSpec = match serde_json::from_value(claim.spec.clone()) {
+        Ok(s) => s,
+        Err(e) => {
+            let reason = format!("the run's definition is unreadable by this worker: {e}");
+            return report_failure(client, run_id, lease, &reason, true);
+        }
+    };
+    let dir = config.work_dir.join(format!("run-{run_id}"));
+    // The server is the source of truth: start from its checkpoint, or from
+    // nothing, whatever an earlier attempt left here.
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    if claim.checkpoint_update.is_some() {
+        match client.get_checkpoint(run_id, lease) {
+            Ok(bytes) => {
+                let p = RunDir::new(&dir).checkpoint();
+                std::fs::write(&p, bytes).map_err(|e| io(&p, e))?;
+            }
+            Err(e) if e.lease_lost() => return Ok(()),
+            Err(e) => return Err(e),
+        }
+    }
+    let signals = Signals::default();
+    let outcome = std::thread::scope(|scope| {
+        scope.spawn(|| heartbeat(client, run_id, lease, claim.lease_seconds, &signals));
+        let out = train_and_evaluate(client, config, run_id, lease, &spec, &dir, stop, &signals);
+        signals.done.store(true, Ordering::Relaxed);
+        out
+    });
+    if signals.lost.load(Ordering::Relaxed) {
+        tracing::warn!("run {run_id}: lease lost; abandoning this attempt");
+        return Ok(());
+    }
+    if signals.cancelled.load(Ordering::Relaxed) {
+        tracing::info!("run {run_id}: cancelled");
+        return Ok(());
+    }
+    match outcome {
+        Ok(Attempt::Finished) => match client.complete(run_id, lease) {
+            Err(e) if e.lease_lost() => Ok(()),
+            other => other,
+        },
+        Ok(Attempt::Stopped) => match client.release(run_id, lease) {
+            Err(e) if e.lease_lost() => Ok(()),
+            other => other,
+        },
+        Err(WorkerError::Run(e)) => {
+            let permanent = matches!(e, locomotion::LocoError::Spec { .. });
+            report_failure(client, run_id, lease, &e.to_string(), permanent)
+        }
+        Err(e) if e.lease_lost() => Ok(()),
+        Err(e @ WorkerError::Io { .. }) => {
+            report_failure(client, run_id, lease, &e.to_string(), false)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+fn report_failure(
+    client: &Client,
+    run: i64,
+    lease: &str,
+    reason: &str,
+    permanent: bool,
+) -> Result<()> {
+    tracing::warn!("run {run} failed: {reason}");
+    match client.fail(run, lease, reason, permanent) {
+        Err(e) if e.lease_lost() => Ok(()),
+        other => other,
+    }
+}
+
+/// Renews the lease at a third of its length until the attempt is over.
+fn heartbeat(client: &Client, run: i64, lease: &str, lease_seconds: u64, s: &Signals) {
+    let every = Duration::from_millis((lease_seconds * 1000 / 3).max(200));
+    loop {
+        let next = Instant::now() + every;
+        while Instant::now() < next {
+            if s.done.load(Ordering::Relaxed) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        match client.heartbeat(run, lease) {
+            Ok(r) if r.cancelled => {
+                s.cancelled.store(true, Ordering::Relaxed);
+                return;
+            }
+            Ok(_) => {}
+            Err(e) if e.lease_lost() => {
+                s.lost.store(true, Ordering::Relaxed);
+                return;
+            }
+            Err(e) => tracing::warn!("run {run}: heartbeat: {e}"),
+        }
+    }
+}
+
+enum Attempt {
+    /// Trained, evaluated, uploaded: ready to complete.
+    Finished,
+    /// Stopped on request, checkpoint uploaded: ready to release.
+    Stopped,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_and_evaluate(
+    client: &Client,
+    config: &WorkerConfig,
+    run_id: i64,
+    lease: &str,
+    spec: &RunSpec,
+    dir: &Path,
+    stop: &AtomicBool,
+    signals: &Signals,
+) -> Result<Attempt> {
+    let pending: Mutex<Vec<Value>> = Mutex::new(Vec::new());
+    let upload_error: Mutex<Option<WorkerError>> = Mutex::new(None);
+    let mut last_flush = Instant::now();
+    let flush = |pending: &Mutex<Vec<Value>>| -> Result<()> {
+        let rows = std::mem::take(&mut *pending.lock().unwrap_or_else(|p| p.into_inner()));
+        if rows.is_empty() {
+            return Ok(());
+        }
+        client.curve(run_id, lease, rows)
+    };
+    let upload_checkpoint = |update: u64| -> Result<()> {
+        let p = RunDir::new(dir).checkpoint();
+        let bytes = std::fs::read(&p).map_err(|e| io(&p, e))?;
+        client.put_checkpoint(run_id, lease, update, &bytes)
+    };
+    let on_update = |line: &UpdateLog, ck: Checkpointed| {
+        if upload_error.lock().map(|e| e.is_some()).unwrap_or(true) {
+            return;
+        }
+        match serde_json::to_value(line) {
+            Ok(v) => pending.lock().unwrap_or_else(|p| p.into_inner()).push(v),
+            Err(e) => tracing::warn!("run {run_id}: log line not serialisable: {e}"),
+        }
+        // The log streams about once a second, and always up to a checkpoint
+        // before the checkpoint itself, so the server never holds a
+        // checkpoint newer than its curve.
+        if ck == Checkpointed::Yes || last_flush.elapsed() > Duration::from_secs(1) {
+            last_flush = Instant::now();
+            let r = flush(&pending).and_then(|_| {
+                if ck == Checkpointed::Yes {
+                    upload_checkpoint(line.update)
+                } else {
+                    Ok(())
+                }
+            });
+            if let Err(e) = r
+                && let Ok(mut slot) = upload_error.lock()
+            {
+                *slot = Some(e);
+            }
+        }
+    };
+    let should_stop = || {
+        stop.load(Ordering::Relaxed)
+            || signals.lost.load(Ordering::Relaxed)
+            || signals.cancelled.load(Ordering::Relaxed)
+            || upload_error.lock().map(|e| e.is_some()).unwrap_or(true)
+    };
+    let summary = run::train(spec, dir, config.threads, on_update, &should_stop)?;
+    if let Some(e) = upload_error.lock().ok().and_then(|mut e| e.take()) {
+        return Err(e);
+    }
+    flush(&pending)?;
+    if signals.lost.load(Ordering::Relaxed) || signals.cancelled.load(Ordering::Relaxed) {
+        return Ok(Attempt::Stopped);
+    }
+    if summary.updates < spec.scale.updates {
+        // Stopped on request: `train` checkpointed the last update.
+        upload_checkpoint(summary.updates)?;
+        return Ok(Attempt::Stopped);
+    }
+    let sagittal = spec.condition.commands == CommandSet::Forward;
+    for &speed in &spec.scale.eval_speeds {
+        if should_stop() {
+            // The checkpoint is final; the next attempt only re-evaluates.
+            return Ok(Attempt::Stopped);
+        }
+        let report = run::evaluate(
+            dir,
+            speed,
+            spec.scale.eval_episodes,
+            config.threads,
+            spec.seed,
+            None,
+        )?;
+        let rows: Vec<EpisodeRow> = report
+            .records
+            .iter()
+            .enumerate()
+            .map(|(i, e)| EpisodeRow {
+                protocol: FIXED_SPEED.into(),
+                speed,
+                episode: i as i64,
+                record: episode_record(e, sagittal),
+            })
+            .collect();
+        for chunk in rows.chunks(200) {
+            client.episodes(run_id, lease, chunk.to_vec())?;
+        }
+        tracing::info!(
+            "run {run_id}: {speed} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",
+            report.survival,
+            report.tracking_error,
+            report.cot
+        );
+    }
+    Ok(Attempt::Finished)
+}
+
+/// An episode's record: the summary and its derived metrics (Sec. IV-D),
+/// so the server never recomputes them.
+pub fn episode_record(e: &EpisodeSummary, sagittal: bool) -> Value {
+    let mut v = serde_json::to_value(e).unwrap_or(Value::Null);
+    if let Some(obj) = v.as_object_mut() {
+        let split = e.cot_split();
+        let num = |x: Option<f64>| x.map(Value::from).unwrap_or(Value::Null);
+        obj.insert("cot".into(), num(e.cot()));
+        obj.insert("cot_pos".into(), num(split.map(|s| s.0)));
+        obj.insert("cot_neg".into(), num(split.map(|s| s.1)));
+        obj.insert("gait_symmetry".into(), num(e.gait_symmetry()));
+        obj.insert(
+            "tracking_error".into(),
+            Value::from(if sagittal {
+                e.tracking_error_x
+            } else {
+                e.tracking_error_xy
+            }),
+        );
+    }
+    v
+}
