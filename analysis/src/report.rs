@@ -67,6 +67,16 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// `x` with `digits` decimals, never "-0.0".
+fn fixed(x: f64, digits: usize) -> String {
+    let t = format!("{x:.digits$}");
+    if t.starts_with('-') && t[1..].chars().all(|c| c == '0' || c == '.') {
+        t[1..].to_string()
+    } else {
+        t
+    }
+}
+
 fn latex_escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
@@ -112,10 +122,10 @@ impl Table {
                 match row.get(i).unwrap_or(&Cell::Missing) {
                     Cell::Text(s) => cells.push(csv_field(s)),
                     Cell::Count(n) => cells.push(n.to_string()),
-                    Cell::Number(x) => cells.push(format!("{x:.*}", c.digits + 2)),
+                    Cell::Number(x) => cells.push(fixed(*x, c.digits + 2)),
                     Cell::MeanSd(m) => {
-                        cells.push(format!("{:.*}", c.digits + 2, m.mean));
-                        cells.push(format!("{:.*}", c.digits + 2, m.sd));
+                        cells.push(fixed(m.mean, c.digits + 2));
+                        cells.push(fixed(m.sd, c.digits + 2));
                     }
                     Cell::Missing => {
                         cells.push(String::new());
@@ -151,7 +161,19 @@ impl Table {
         let mut out = String::new();
         out += "\\begin{table}[t]\n\\centering\n";
         out += &format!("\\caption{{{}}}\n", latex_escape(&self.caption));
-        out += &format!("\\label{{tab:{}}}\n", latex_escape(&self.name));
+        // A label takes underscores as they are; anything else odd becomes '-'.
+        let label: String = self
+            .name
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '_' || c == ':' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        out += &format!("\\label{{tab:{label}}}\n");
         out += &format!("\\begin{{tabular}}{{{align}}}\n\\toprule\n");
         let heads: Vec<String> = self.columns.iter().map(|c| c.heading.clone()).collect();
         out += &heads.join(" & ");
@@ -164,9 +186,13 @@ impl Table {
                 .map(|(i, c)| match row.get(i).unwrap_or(&Cell::Missing) {
                     Cell::Text(s) => latex_escape(s),
                     Cell::Count(n) => n.to_string(),
-                    Cell::Number(x) => format!("{x:.*}", c.digits),
+                    Cell::Number(x) => fixed(*x, c.digits),
                     Cell::MeanSd(m) => {
-                        format!("{:.*} $\\pm$ {:.*}", c.digits, m.mean, c.digits, m.sd)
+                        format!(
+                            "{} $\\pm$ {}",
+                            fixed(m.mean, c.digits),
+                            fixed(m.sd, c.digits)
+                        )
                     }
                     Cell::Missing => "--".into(),
                 })
@@ -234,5 +260,13 @@ mod tests {
         );
         assert!(tex.contains("Slope, VB & 0 & -- \\\\"), "{tex}");
         assert!(tex.starts_with("\\begin{table}") && tex.ends_with("\\end{table}\n"));
+        assert!(tex.contains("\\label{tab:summary}"), "{tex}");
+    }
+
+    #[test]
+    fn a_rounded_negative_zero_prints_as_zero() {
+        assert_eq!(fixed(-0.0001, 1), "0.0");
+        assert_eq!(fixed(-0.06, 1), "-0.1");
+        assert_eq!(fixed(0.0, 2), "0.00");
     }
 }
