@@ -783,3 +783,169 @@ fn sigterm_checkpoints_and_releases_the_run_and_the_worker_exits_zero() {
     );
     let _ = std::fs::remove_dir_all(&data);
 }
+
+/// Claims the next run over HTTP as a worker: (run, lease).
+fn claim(s: &Server) -> (i64, String) {
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/worker/claim", s.url),
+        Some(&s.token("worker")),
+        Some(json!({ "worker": "test" }).to_string().as_bytes()),
+    );
+    assert_eq!(status, 200, "{text}");
+    let c: Value = serde_json::from_str(&text).unwrap();
+    (
+        c["run"].as_i64().unwrap(),
+        c["lease"].as_str().unwrap().to_string(),
+    )
+}
+
+fn worker_post(s: &Server, path: &str, body: Value) -> (u16, Value) {
+    let (status, text) = call(
+        "post",
+        &format!("{}{path}", s.url),
+        Some(&s.token("worker")),
+        Some(body.to_string().as_bytes()),
+    );
+    (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+}
+
+#[test]
+fn a_resent_batch_is_stored_once() {
+    let data = temp_dir("idem");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    submit(&s, &["flat"], &[1], &[]);
+    let (run, lease) = claim(&s);
+    let rows = json!([{ "update": 1, "mean_reward": 0.1 }, { "update": 2, "mean_reward": 0.2 }]);
+    let path = format!("/api/worker/runs/{run}/curve");
+    let first = worker_post(&s, &path, json!({ "lease": lease, "rows": rows }));
+    let again = worker_post(&s, &path, json!({ "lease": lease, "rows": rows }));
+    assert_eq!(first, (200, json!({ "stored": 2, "sent": 2 })));
+    assert_eq!(again, (200, json!({ "stored": 0, "sent": 2 })));
+    let ep = json!([{ "protocol": "fixed_speed", "speed": 1.0, "episode": 0, "record": { "terminated": false } }]);
+    let path = format!("/api/worker/runs/{run}/episodes");
+    assert_eq!(
+        worker_post(&s, &path, json!({ "lease": lease, "rows": ep })).1["stored"],
+        1
+    );
+    assert_eq!(
+        worker_post(&s, &path, json!({ "lease": lease, "rows": ep })).1["stored"],
+        0
+    );
+    assert_eq!(
+        get_json(&format!("{}/api/runs/{run}/curve", s.url))
+            .as_array()
+            .unwrap()
+            .len(),
+        2
+    );
+    assert_eq!(
+        get_json(&format!("{}/api/runs/{run}/episodes", s.url))
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn failed_attempts_are_retried_then_the_run_fails_with_the_reason() {
+    let data = temp_dir("fail");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let study = submit(&s, &["flat", "flat-vb"], &[1], &[]);
+    // Attempts 1 and 2 go back to the queue; attempt 3 (the default limit) fails the run.
+    for attempt in 1..=3 {
+        let (run, lease) = claim(&s);
+        assert_eq!(run, runs(&s, study)[0]["id"].as_i64().unwrap());
+        let reason = format!("non-finite loss at update 7 (attempt {attempt})");
+        let (status, r) = worker_post(
+            &s,
+            &format!("/api/worker/runs/{run}/fail"),
+            json!({ "lease": lease, "reason": reason }),
+        );
+        assert_eq!(status, 200, "{r}");
+        let want = if attempt < 3 { "queued" } else { "failed" };
+        assert_eq!(r["status"], want, "{r}");
+        assert!(r["error"].as_str().unwrap().contains(&reason), "{r}");
+    }
+    // A permanent failure (a definition this worker cannot run) fails at once.
+    let (run, lease) = claim(&s);
+    let (_, r) = worker_post(
+        &s,
+        &format!("/api/worker/runs/{run}/fail"),
+        json!({ "lease": lease, "reason": "unknown robot", "permanent": true }),
+    );
+    assert_eq!(
+        (r["status"].as_str(), r["attempts"].as_i64()),
+        (Some("failed"), Some(1)),
+        "{r}"
+    );
+    // Its lease is spent: a late report is refused, not applied.
+    let (status, _) = worker_post(
+        &s,
+        &format!("/api/worker/runs/{run}/complete"),
+        json!({ "lease": lease }),
+    );
+    assert_eq!(status, 409);
+    // Retry puts it back with fresh attempts.
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/runs/{run}/retry", s.url),
+        Some(&s.token("submit")),
+        None,
+    );
+    assert_eq!(status, 200, "{text}");
+    let r: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        (r["status"].as_str(), r["attempts"].as_i64()),
+        (Some("queued"), Some(0)),
+        "{r}"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn a_cancelled_run_tells_its_worker_and_refuses_its_results() {
+    let data = temp_dir("cancel");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    submit(&s, &["flat"], &[1], &[]);
+    let (run, lease) = claim(&s);
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/runs/{run}/cancel", s.url),
+        Some(&s.token("submit")),
+        None,
+    );
+    assert_eq!(status, 200, "{text}");
+    let (status, hb) = worker_post(
+        &s,
+        &format!("/api/worker/runs/{run}/heartbeat"),
+        json!({ "lease": lease }),
+    );
+    assert_eq!(
+        (status, hb["cancelled"].as_bool()),
+        (200, Some(true)),
+        "{hb}"
+    );
+    let (status, e) = worker_post(
+        &s,
+        &format!("/api/worker/runs/{run}/curve"),
+        json!({ "lease": lease, "rows": [{ "update": 1 }] }),
+    );
+    assert_eq!(status, 409, "{e}");
+    assert!(e["error"].as_str().unwrap().contains("cancelled"), "{e}");
+    // Cancelling twice is refused: it has already ended.
+    let (status, _) = call(
+        "post",
+        &format!("{}/api/runs/{run}/cancel", s.url),
+        Some(&s.token("submit")),
+        None,
+    );
+    assert_eq!(status, 409);
+    assert_eq!(
+        get_json(&format!("{}/api/runs/{run}", s.url))["status"],
+        "cancelled"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
