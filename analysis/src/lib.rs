@@ -2,7 +2,7 @@
 //!
 //! Mean ± s.d. across seeds ([`describe`]); paired and one-sample t-tests
 //! ([`ttest`]); bootstrap intervals over episodes ([`bootstrap`]);
-//! speed-matched comparisons ([`speed`]); the 2 × 2 factorial
+//! speed-matched comparisons ([`speed`]); when stepping emerges ([`emergence`]); the 2 × 2 factorial
 //! decomposition ([`factorial`]); CSV input with errors that name the
 //! column and row ([`table`]); result tables as CSV and LaTeX ([`report`]).
 //! Knows nothing of simulation or HTTP.
@@ -10,6 +10,7 @@
 
 pub mod bootstrap;
 pub mod describe;
+pub mod emergence;
 pub mod error;
 pub mod factorial;
 pub mod report;

@@ -362,14 +362,25 @@ async fn get_table(
     require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     let detail = s.store.study(id).await?;
-    let episodes = s.store.study_episodes(id).await?;
-    let table = tables::build(
-        &name,
-        &detail.info.name,
-        &detail.condition_labels,
-        &episodes,
-    )
-    .ok_or_else(|| ServerError::not_found("table", &name))?;
+    if !tables::TABLES.iter().any(|(n, _)| *n == name) {
+        return Err(ServerError::not_found("table", &name));
+    }
+    let curves = if tables::needs_curves(&name) {
+        s.store.study_step_curves(id).await?
+    } else {
+        Vec::new()
+    };
+    let episodes = if tables::needs_curves(&name) {
+        Vec::new()
+    } else {
+        s.store.study_episodes(id).await?
+    };
+    let inputs = tables::Inputs {
+        episodes: &episodes,
+        curves: &curves,
+    };
+    let table = tables::build(&name, &detail.info.name, &detail.condition_labels, &inputs)
+        .ok_or_else(|| ServerError::not_found("table", &name))?;
     let (body, kind) = match q.format.as_deref().unwrap_or("json") {
         "csv" => (table.to_csv(), "text/csv; charset=utf-8"),
         "latex" | "tex" => (table.to_latex(), "application/x-latex; charset=utf-8"),

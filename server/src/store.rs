@@ -910,6 +910,49 @@ impl Store {
             .collect()
     }
 
+    /// The step statistics of every succeeded run of a study, per run in
+    /// update order: (condition, seed, updates_total, curve). Only the two
+    /// fields are read out of each stored row (SQLite's JSON functions).
+    pub async fn study_step_curves(
+        &self,
+        study: i64,
+    ) -> Result<Vec<(String, u64, u64, analysis::emergence::Curve)>> {
+        let rows = sqlx::query(
+            "SELECT r.id, c.name AS condition, r.seed, r.updates_total, u.\"update\", \
+             json_extract(u.data, '$.step_events') AS steps, \
+             json_extract(u.data, '$.fraction_five_steps') AS frac \
+             FROM curves u JOIN runs r ON r.id = u.run_id JOIN conditions c ON c.id = \
+             r.condition_id WHERE r.study_id = ? AND r.status = 'succeeded' \
+             ORDER BY c.position, r.seed, u.\"update\"",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut out: Vec<(i64, String, u64, u64, analysis::emergence::Curve)> = Vec::new();
+        for r in rows {
+            let id: i64 = r.try_get("id")?;
+            if out.last().map(|o| o.0) != Some(id) {
+                out.push((
+                    id,
+                    r.try_get("condition")?,
+                    r.try_get::<i64, _>("seed")? as u64,
+                    r.try_get::<i64, _>("updates_total")? as u64,
+                    analysis::emergence::Curve::default(),
+                ));
+            }
+            if let Some(last) = out.last_mut() {
+                let c = &mut last.4;
+                c.updates.push(r.try_get::<i64, _>("update")? as u64);
+                c.step_events.push(r.try_get("steps")?);
+                c.fraction_five_steps.push(r.try_get("frac")?);
+            }
+        }
+        Ok(out
+            .into_iter()
+            .map(|(_, c, s, u, k)| (c, s, u, k))
+            .collect())
+    }
+
     /// Condition (id, label) of a study, in definition order.
     pub async fn condition_labels(&self, study: i64) -> Result<Vec<(String, String)>> {
         Ok(self.study(study).await?.condition_labels)

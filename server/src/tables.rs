@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 
 use analysis::describe::{mean_sd, percent_change};
+use analysis::emergence::{self, CRITERIA, Curve};
 use analysis::report::{Cell, Column, Table};
 use analysis::ttest::{self, Alternative};
 use serde_json::Value;
@@ -16,8 +17,22 @@ use crate::store::StudyEpisode;
 /// The fixed-speed evaluation protocol's name in episode rows.
 pub const FIXED_SPEED: &str = "fixed_speed";
 
+/// What tables are built from: a study's episodes and its runs' step curves
+/// (condition, seed, updates of the run, curve).
+pub struct Inputs<'a> {
+    /// Episodes of succeeded runs.
+    pub episodes: &'a [StudyEpisode],
+    /// Step statistics of succeeded runs.
+    pub curves: &'a [(String, u64, u64, Curve)],
+}
+
+/// Whether table `name` reads the training curves.
+pub fn needs_curves(name: &str) -> bool {
+    name.starts_with("emergence")
+}
+
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 2] = [
+pub const TABLES: [(&str, &str); 4] = [
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
@@ -27,6 +42,17 @@ pub const TABLES: [(&str, &str); 2] = [
         "cot_vs_baseline",
         "CoT of each condition against the first (baseline) condition at each commanded speed: \
          reduction and paired t-test over seeds",
+    ),
+    (
+        "emergence",
+        "When sustained stepping emerges: first update at which each smoothed criterion is \
+         exceeded (fraction of episodes with ≥ 5 step events > 0.99; mean step events > 25, \
+         > 50), mean ± s.d. over the seeds that reached it",
+    ),
+    (
+        "emergence_vs_baseline",
+        "Paired crossing-update ratios (baseline / condition: > 1 is earlier) per criterion, \
+         with a paired t-test of the crossing updates over seeds",
     ),
 ];
 
@@ -93,9 +119,12 @@ pub fn build(
     name: &str,
     study: &str,
     labels: &[(String, String)],
-    episodes: &[StudyEpisode],
+    inputs: &Inputs,
 ) -> Option<Table> {
-    let groups = group(episodes);
+    if needs_curves(name) {
+        return build_emergence(name, study, labels, inputs.curves);
+    }
+    let groups = group(inputs.episodes);
     let speeds: Vec<i64> = {
         let mut s: Vec<i64> = groups.keys().map(|(_, v)| *v).collect();
         s.sort_unstable();
@@ -223,6 +252,138 @@ pub fn build(
     }
 }
 
+/// One condition's crossing updates: (id, label, per seed the crossing of
+/// each criterion, smoothing window).
+type ConditionCrossings = (String, String, BTreeMap<u64, [Option<u64>; 3]>, usize);
+
+/// Per condition, the crossing update of each criterion per seed.
+fn crossings_by_condition(
+    labels: &[(String, String)],
+    curves: &[(String, u64, u64, Curve)],
+) -> Vec<ConditionCrossings> {
+    labels
+        .iter()
+        .map(|(id, label)| {
+            let mut per_seed = BTreeMap::new();
+            let mut window = 1;
+            for (cond, seed, updates, curve) in curves.iter().filter(|c| &c.0 == id) {
+                let _ = cond;
+                window = emergence::scaled_window(*updates);
+                if let Ok(x) = curve.crossings(window) {
+                    per_seed.insert(*seed, x);
+                }
+            }
+            (id.clone(), label.clone(), per_seed, window)
+        })
+        .collect()
+}
+
+fn build_emergence(
+    name: &str,
+    study: &str,
+    labels: &[(String, String)],
+    curves: &[(String, u64, u64, Curve)],
+) -> Option<Table> {
+    let by_cond = crossings_by_condition(labels, curves);
+    let criterion_heads = ["Frac.\\ $\\geq$5 $>$ 0.99", "Steps $>$ 25", "Steps $>$ 50"];
+    match name {
+        "emergence" => {
+            let mut columns = vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("runs", "Runs", 0),
+                Column::new("window", "Window", 0),
+            ];
+            for ((_, _, key), head) in CRITERIA.iter().zip(criterion_heads) {
+                columns.push(Column::new(&format!("{key}_update"), head, 0));
+                columns.push(Column::new(&format!("{key}_reached"), "Reached", 0));
+            }
+            let rows = by_cond
+                .iter()
+                .filter(|(_, _, per_seed, _)| !per_seed.is_empty())
+                .map(|(_, label, per_seed, window)| {
+                    let mut row = vec![
+                        Cell::Text(label.clone()),
+                        Cell::Count(per_seed.len() as i64),
+                        Cell::Count(*window as i64),
+                    ];
+                    for k in 0..CRITERIA.len() {
+                        let reached: Vec<f64> = per_seed
+                            .values()
+                            .filter_map(|x| x[k].map(|u| u as f64))
+                            .collect();
+                        row.push(ms(&reached));
+                        row.push(Cell::Count(reached.len() as i64));
+                    }
+                    row
+                })
+                .collect();
+            Some(Table {
+                name: format!("{study}_emergence"),
+                caption: format!(
+                    "{study}: PPO update at which sustained stepping emerges (trailing moving \
+                     average over the window, 500 updates of 15,000 scaled to the run's \
+                     length; mean ± s.d. over the seeds that reached each criterion)"
+                ),
+                columns,
+                rows,
+            })
+        }
+        "emergence_vs_baseline" => {
+            let columns = vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("criterion", "Criterion", 0),
+                Column::new("pairs", "Seeds", 0),
+                Column::new("ratio", "Baseline / condition", 2),
+                Column::new("t", "$t$", 2),
+                Column::new("p", "$p$", 4),
+            ];
+            let mut rows = Vec::new();
+            let (base_label, base) = match by_cond.first() {
+                Some((_, l, b, _)) => (l.clone(), b.clone()),
+                None => (String::new(), BTreeMap::new()),
+            };
+            for (_, label, per_seed, _) in by_cond.iter().skip(1) {
+                let seeds: Vec<u64> = per_seed
+                    .keys()
+                    .filter(|s| base.contains_key(s))
+                    .copied()
+                    .collect();
+                for (k, (_, _, key)) in CRITERIA.iter().enumerate() {
+                    let b: Vec<Option<u64>> = seeds.iter().map(|s| base[s][k]).collect();
+                    let c: Vec<Option<u64>> = seeds.iter().map(|s| per_seed[s][k]).collect();
+                    let Ok(r) = emergence::crossing_ratio(&b, &c) else {
+                        continue;
+                    };
+                    let num = |v: Option<f64>| {
+                        v.filter(|x| x.is_finite())
+                            .map(Cell::Number)
+                            .unwrap_or(Cell::Missing)
+                    };
+                    rows.push(vec![
+                        Cell::Text(label.clone()),
+                        Cell::Text((*key).to_string()),
+                        Cell::Count(r.pairs as i64),
+                        Cell::MeanSd(r.ratio),
+                        num(r.test.as_ref().map(|t| t.t)),
+                        num(r.test.as_ref().map(|t| t.p)),
+                    ]);
+                }
+            }
+            Some(Table {
+                name: format!("{study}_emergence_vs_baseline"),
+                caption: format!(
+                    "{study}: crossing-update ratios relative to {base_label} (paired over seeds \
+                     that reached the criterion in both; two-sided paired t-test of the \
+                     crossing updates)"
+                ),
+                columns,
+                rows,
+            })
+        }
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,7 +423,16 @@ mod tests {
             ep("flat", 1, 1.0, 1, 0.6, true),
             ep("flat", 2, 1.0, 0, 0.7, false),
         ];
-        let t = build("summary", "forward", &labels(), &eps).unwrap();
+        let t = build(
+            "summary",
+            "forward",
+            &labels(),
+            &Inputs {
+                episodes: &eps,
+                curves: &[],
+            },
+        )
+        .unwrap();
         assert_eq!(t.rows.len(), 1);
         let row = &t.rows[0];
         assert_eq!(row[0], Cell::Text("Flat".into()));
@@ -285,7 +455,16 @@ mod tests {
             eps.push(ep("flat", seed, 1.0, 0, base, false));
             eps.push(ep("pdw", seed, 1.0, 0, new, false));
         }
-        let t = build("cot_vs_baseline", "forward", &labels(), &eps).unwrap();
+        let t = build(
+            "cot_vs_baseline",
+            "forward",
+            &labels(),
+            &Inputs {
+                episodes: &eps,
+                curves: &[],
+            },
+        )
+        .unwrap();
         assert_eq!(t.rows.len(), 1);
         let r = &t.rows[0];
         assert_eq!(r[2], Cell::Count(3));
@@ -296,6 +475,55 @@ mod tests {
         );
         let Cell::Number(p) = r[7] else { panic!() };
         assert!(p < 0.05, "{p}");
-        assert!(build("nope", "forward", &labels(), &eps).is_none());
+        assert!(
+            build(
+                "nope",
+                "forward",
+                &labels(),
+                &Inputs {
+                    episodes: &eps,
+                    curves: &[]
+                }
+            )
+            .is_none()
+        );
+    }
+
+    #[test]
+    fn emergence_tables_report_crossings_and_paired_ratios() {
+        // 30 updates (window 1); the baseline reaches ≥ 5 steps in all episodes
+        // at update 20 (seed 1) and 24 (seed 2), the band condition at 5 and 6.
+        let curve = |at: u64| Curve {
+            updates: (1..=30).collect(),
+            step_events: (1..=30)
+                .map(|u| Some(if u >= at { 60.0 } else { 1.0 }))
+                .collect(),
+            fraction_five_steps: (1..=30)
+                .map(|u| Some(if u >= at { 1.0 } else { 0.0 }))
+                .collect(),
+        };
+        let curves = vec![
+            ("flat".to_string(), 1, 30, curve(20)),
+            ("flat".to_string(), 2, 30, curve(24)),
+            ("pdw".to_string(), 1, 30, curve(5)),
+            ("pdw".to_string(), 2, 30, curve(6)),
+        ];
+        let inputs = Inputs {
+            episodes: &[],
+            curves: &curves,
+        };
+        let t = build("emergence", "forward", &labels(), &inputs).unwrap();
+        assert_eq!(t.rows.len(), 2);
+        let Cell::MeanSd(first) = &t.rows[0][3] else {
+            panic!("{:?}", t.rows[0])
+        };
+        assert_eq!(first.mean, 22.0);
+        assert_eq!(t.rows[0][4], Cell::Count(2));
+        let r = build("emergence_vs_baseline", "forward", &labels(), &inputs).unwrap();
+        assert_eq!(r.rows.len(), 3, "one row per criterion");
+        let Cell::MeanSd(ratio) = &r.rows[0][3] else {
+            panic!()
+        };
+        assert!((ratio.mean - (20.0 / 5.0 + 24.0 / 6.0) / 2.0).abs() < 1e-12);
     }
 }
