@@ -1,38 +1,240 @@
-// The studies list, refreshed every 2 s without reloading the page.
-const fmt = (t) => (t ? new Date(t * 1000).toLocaleString() : "");
+// pdwlab dashboard: studies, a study's condition × seed grid, a run's
+// curves and evaluation. Hash routes (#/, #/study/ID, #/run/ID); the view
+// in sight is refreshed every 2 s without reloading the page.
+
+const $ = (sel) => document.querySelector(sel);
+const fmtTime = (t) => (t ? new Date(t * 1000).toLocaleString() : "");
+const num = (x, d = 3) => (x === null || x === undefined || Number.isNaN(x) ? "" : Number(x).toFixed(d));
+
+function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+async function api(path, opts = {}) {
+  const r = await fetch(path, opts);
+  const text = await r.text();
+  let body = null;
+  try {
+    body = JSON.parse(text);
+  } catch (_) {
+    body = text;
+  }
+  if (!r.ok) throw new Error((body && body.error) || `${r.status}`);
+  return body;
+}
+
+function token() {
+  return localStorage.getItem("pdwlab-submit-token") || "";
+}
+
+async function act(runId, what) {
+  try {
+    await api(`/api/runs/${runId}/${what}`, {
+      method: "POST",
+      headers: { Authorization: `Bearer ${token()}` },
+    });
+    $("#message").textContent = `run ${runId}: ${what} done`;
+  } catch (e) {
+    $("#message").textContent = `run ${runId}: ${what} refused: ${e.message}`;
+  }
+  refresh();
+}
+
+function eta(r) {
+  if (r.status !== "running" || !r.updates_done || !r.elapsed_s) return "";
+  const left = ((r.updates_total - r.updates_done) * r.elapsed_s) / r.updates_done;
+  return `${Math.round(left)} s`;
+}
+
+async function viewStudies(root) {
+  const studies = await api("/api/studies");
+  const rows = studies.map((s) => {
+    const p = s.progress;
+    const total = p.queued + p.running + p.succeeded + p.failed + p.cancelled;
+    return el(
+      "tr",
+      { class: p.failed > 0 ? "failed" : "" },
+      el("td", {}, s.id),
+      el("td", {}, el("a", { href: `#/study/${s.id}` }, `${s.name}: ${s.title}`)),
+      el("td", {}, s.scale),
+      el("td", {}, total),
+      el("td", {}, p.queued),
+      el("td", {}, p.running),
+      el("td", {}, p.succeeded),
+      el("td", {}, p.failed),
+      el("td", {}, fmtTime(s.created_at)),
+      el("td", {}, fmtTime(s.finished_at)),
+    );
+  });
+  root.replaceChildren(
+    el("h2", {}, "Studies"),
+    el(
+      "table",
+      { id: "studies" },
+      el("thead", {}, el("tr", {}, ...["ID", "Study", "Scale", "Runs", "Queued", "Running", "Succeeded", "Failed", "Submitted", "Finished"].map((h) => el("th", {}, h)))),
+      el("tbody", {}, ...rows),
+    ),
+  );
+}
+
+async function viewStudy(root, id) {
+  const [study, runs, tables] = await Promise.all([
+    api(`/api/studies/${id}`),
+    api(`/api/runs?study=${id}`),
+    api(`/api/studies/${id}/tables`),
+  ]);
+  const seeds = study.seeds;
+  const cell = (cond, seed) => {
+    const r = runs.find((x) => x.condition === cond && x.seed === seed);
+    if (!r) return el("td", {}, "");
+    const buttons = [];
+    if (r.status === "queued" || r.status === "running") buttons.push(el("button", { onclick: () => act(r.id, "cancel") }, "cancel"));
+    if (r.status === "failed" || r.status === "cancelled") buttons.push(el("button", { onclick: () => act(r.id, "retry") }, "retry"));
+    return el(
+      "td",
+      { class: `run ${r.status}`, "data-run": r.id, "data-status": r.status },
+      el("a", { href: `#/run/${r.id}` }, r.status),
+      el("div", { class: "progress" }, `update ${r.updates_done} of ${r.updates_total}`),
+      el("div", { class: "small" }, `${r.env_steps} steps, ${num(r.elapsed_s, 0)} s${eta(r) ? ", ETA " + eta(r) : ""}`),
+      el("div", { class: "small" }, `attempts ${r.attempts}/${r.max_attempts}`),
+      r.error ? el("div", { class: "error" }, r.error) : "",
+      ...buttons,
+    );
+  };
+  const grid = el(
+    "table",
+    { id: "grid" },
+    el("thead", {}, el("tr", {}, el("th", {}, "Condition"), ...seeds.map((s) => el("th", {}, `seed ${s}`)))),
+    el(
+      "tbody",
+      {},
+      ...study.condition_labels.map(([cond, label]) => el("tr", {}, el("th", {}, label), ...seeds.map((s) => cell(cond, s)))),
+    ),
+  );
+  const tableLinks = el(
+    "ul",
+    {},
+    ...tables.map((t) => el("li", {}, `${t.name}: `, el("a", { href: t.csv }, "CSV"), " ", el("a", { href: t.latex }, "LaTeX"), ` — ${t.description}`)),
+  );
+  root.replaceChildren(
+    el("h2", {}, `Study ${study.id}: ${study.name} (${study.scale})`),
+    el("p", {}, study.title),
+    grid,
+    el("h3", {}, "Tables"),
+    tableLinks,
+  );
+}
+
+// A line plot of one logged quantity against the update index.
+function plot(curve, key, label) {
+  const pts = curve.filter((r) => typeof r[key] === "number").map((r) => [r.update, r[key]]);
+  const w = 320;
+  const h = 120;
+  const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
+  svg.setAttribute("width", w);
+  svg.setAttribute("height", h);
+  svg.setAttribute("data-series", key);
+  if (pts.length > 0) {
+    const xs = pts.map((p) => p[0]);
+    const ys = pts.map((p) => p[1]);
+    const [x0, x1] = [Math.min(...xs), Math.max(...xs)];
+    let [y0, y1] = [Math.min(...ys), Math.max(...ys)];
+    if (y0 === y1) [y0, y1] = [y0 - 1, y1 + 1];
+    const sx = (x) => 5 + ((x - x0) / Math.max(1, x1 - x0)) * (w - 10);
+    const sy = (y) => h - 15 - ((y - y0) / (y1 - y0)) * (h - 30);
+    const line = document.createElementNS("http://www.w3.org/2000/svg", "polyline");
+    line.setAttribute("points", pts.map(([x, y]) => `${sx(x)},${sy(y)}`).join(" "));
+    line.setAttribute("fill", "none");
+    line.setAttribute("stroke", "#246");
+    svg.append(line);
+    const t = document.createElementNS("http://www.w3.org/2000/svg", "text");
+    t.setAttribute("x", 5);
+    t.setAttribute("y", h - 2);
+    t.setAttribute("font-size", "10");
+    t.textContent = `${label}: ${num(ys[ys.length - 1])} (range ${num(y0)}–${num(y1)})`;
+    svg.append(t);
+  }
+  return el("figure", {}, svg);
+}
+
+async function viewRun(root, id) {
+  const [run, curve, episodes] = await Promise.all([
+    api(`/api/runs/${id}`),
+    api(`/api/runs/${id}/curve`),
+    api(`/api/runs/${id}/episodes`),
+  ]);
+  const bySpeed = {};
+  for (const e of episodes) (bySpeed[e.speed] ||= []).push(e.record);
+  const mean = (xs) => (xs.length ? xs.reduce((a, b) => a + b, 0) / xs.length : null);
+  const evalRows = Object.entries(bySpeed).map(([speed, recs]) => {
+    const pick = (k) => recs.map((r) => r[k]).filter((v) => typeof v === "number");
+    return el(
+      "tr",
+      {},
+      el("td", {}, speed),
+      el("td", {}, recs.length),
+      el("td", {}, num(mean(recs.map((r) => (r.terminated ? 0 : 1))), 2)),
+      el("td", {}, num(mean(pick("tracking_error")))),
+      el("td", {}, num(mean(pick("mean_speed")))),
+      el("td", {}, num(mean(pick("cot")))),
+      el("td", {}, num(mean(pick("cot_pos")))),
+      el("td", {}, num(mean(pick("cot_neg")))),
+      el("td", {}, num(mean(pick("gait_symmetry")), 2)),
+    );
+  });
+  root.replaceChildren(
+    el("h2", {}, `Run ${run.id}: ${run.condition}, seed ${run.seed} (${run.scale})`),
+    el(
+      "p",
+      { id: "run-progress" },
+      `${run.status}: update ${run.updates_done} of ${run.updates_total}, ${run.env_steps} env steps, ${num(run.elapsed_s, 0)} s, attempts ${run.attempts}, checkpoint ${run.checkpoint_update ?? "none"}`,
+    ),
+    run.error ? el("p", { class: "error" }, run.error) : "",
+    el("p", {}, el("a", { href: `#/study/${run.study}` }, "back to the study")),
+    el("h3", {}, "Training"),
+    el(
+      "div",
+      { class: "plots" },
+      plot(curve, "mean_reward", "reward / step"),
+      plot(curve, "episode_length", "episode length"),
+      plot(curve, "sigma", "σ(k)"),
+      plot(curve, "theta_deg", "θ(k) [deg]"),
+      plot(curve, "step_events", "step events / episode"),
+      plot(curve, "fraction_five_steps", "fraction ≥ 5 steps"),
+    ),
+    el("h3", {}, "Evaluation"),
+    el(
+      "table",
+      {},
+      el("thead", {}, el("tr", {}, ...["v* [m/s]", "Episodes", "Survival", "|v − v*|", "Speed", "CoT", "CoT+", "CoT−", "Symmetry"].map((h) => el("th", {}, h)))),
+      el("tbody", {}, ...evalRows),
+    ),
+  );
+}
 
 async function refresh() {
+  const root = $("#view");
   try {
-    const h = await (await fetch("/api/health")).json();
-    document.getElementById("health").textContent = h.status;
-    const studies = await (await fetch("/api/studies")).json();
-    const body = document.querySelector("#studies tbody");
-    body.replaceChildren(
-      ...studies.map((s) => {
-        const tr = document.createElement("tr");
-        const p = s.progress;
-        const total = p.queued + p.running + p.succeeded + p.failed + p.cancelled;
-        const cells = [s.id, `${s.name}: ${s.title}`, s.scale, total, p.queued, p.running, p.succeeded, p.failed, fmt(s.created_at), fmt(s.finished_at)];
-        for (const c of cells) {
-          const td = document.createElement("td");
-          td.textContent = c;
-          tr.appendChild(td);
-        }
-        if (p.failed > 0) tr.classList.add("failed");
-        const td = document.createElement("td");
-        for (const [name, fmtName] of [["summary", "csv"], ["summary", "latex"]]) {
-          const a = document.createElement("a");
-          a.href = `/api/studies/${s.id}/tables/${name}?format=${fmtName}`;
-          a.textContent = `${name}.${fmtName === "csv" ? "csv" : "tex"} `;
-          td.appendChild(a);
-        }
-        tr.appendChild(td);
-        return tr;
-      }),
-    );
+    const h = await api("/api/health");
+    $("#health").textContent = h.status;
+    const [, kind, id] = (location.hash || "#/").split("/");
+    if (kind === "study") await viewStudy(root, id);
+    else if (kind === "run") await viewRun(root, id);
+    else await viewStudies(root);
   } catch (e) {
-    document.getElementById("health").textContent = "server unreachable";
+    $("#health").textContent = `error: ${e.message}`;
   }
 }
+
+$("#token").value = token();
+$("#token").addEventListener("change", (e) => localStorage.setItem("pdwlab-submit-token", e.target.value.trim()));
+window.addEventListener("hashchange", refresh);
 refresh();
 setInterval(refresh, 2000);

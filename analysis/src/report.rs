@@ -33,15 +33,27 @@ pub struct Column {
     pub heading: String,
     /// Digits after the decimal point.
     pub digits: usize,
+    /// Holds mean ± s.d. cells: two CSV columns even when every cell is
+    /// missing, so the CSV's columns do not depend on the data.
+    pub mean_sd: bool,
 }
 
 impl Column {
-    /// A column.
+    /// A column of text, counts or single numbers.
     pub fn new(key: &str, heading: &str, digits: usize) -> Column {
         Column {
             key: key.into(),
             heading: heading.into(),
             digits,
+            mean_sd: false,
+        }
+    }
+
+    /// A column of mean ± s.d. cells.
+    pub fn mean_sd(key: &str, heading: &str, digits: usize) -> Column {
+        Column {
+            mean_sd: true,
+            ..Column::new(key, heading, digits)
         }
     }
 }
@@ -97,9 +109,11 @@ fn latex_escape(s: &str) -> String {
 impl Table {
     /// Whether column `i` holds a mean ± s.d. in some row.
     fn is_mean_sd(&self, i: usize) -> bool {
-        self.rows
-            .iter()
-            .any(|r| matches!(r.get(i), Some(Cell::MeanSd(_))))
+        self.columns.get(i).is_some_and(|c| c.mean_sd)
+            || self
+                .rows
+                .iter()
+                .any(|r| matches!(r.get(i), Some(Cell::MeanSd(_))))
     }
 
     /// CSV: a header row, then one line per row; a mean ± s.d. column
@@ -216,7 +230,7 @@ mod tests {
             columns: vec![
                 Column::new("condition", "Condition", 0),
                 Column::new("seeds", "$n$", 0),
-                Column::new("cot", "CoT", 3),
+                Column::mean_sd("cot", "CoT", 3),
             ],
             rows: vec![
                 vec![
@@ -239,6 +253,10 @@ mod tests {
     #[test]
     fn csv_splits_mean_and_sd_and_quotes_commas() {
         let csv = table().to_csv();
+        let mut t = table();
+        t.rows.remove(0);
+        // The header does not depend on whether any cell had a value.
+        assert!(t.to_csv().starts_with("condition,seeds,cot_mean,cot_sd\n"));
         assert_eq!(
             csv,
             "condition,seeds,cot_mean,cot_sd\n\

@@ -137,13 +137,13 @@ pub fn build(
                 Column::new("condition", "Condition", 0),
                 Column::new("speed", "$v^*$ [m/s]", 1),
                 Column::new("seeds", "Seeds", 0),
-                Column::new("survival", "Survival", 2),
-                Column::new("tracking_error", "$|v-v^*|$ [m/s]", 3),
-                Column::new("mean_speed", "$\\bar v$ [m/s]", 3),
-                Column::new("cot", "CoT", 3),
-                Column::new("cot_pos", "CoT$^+$", 3),
-                Column::new("cot_neg", "CoT$^-$", 3),
-                Column::new("gait_symmetry", "Symmetry", 2),
+                Column::mean_sd("survival", "Survival", 2),
+                Column::mean_sd("tracking_error", "$|v-v^*|$ [m/s]", 3),
+                Column::mean_sd("mean_speed", "$\\bar v$ [m/s]", 3),
+                Column::mean_sd("cot", "CoT", 3),
+                Column::mean_sd("cot_pos", "CoT$^+$", 3),
+                Column::mean_sd("cot_neg", "CoT$^-$", 3),
+                Column::mean_sd("gait_symmetry", "Symmetry", 2),
             ];
             let mut rows = Vec::new();
             for (id, label) in labels {
@@ -181,8 +181,8 @@ pub fn build(
                 Column::new("condition", "Condition", 0),
                 Column::new("speed", "$v^*$ [m/s]", 1),
                 Column::new("pairs", "Seeds", 0),
-                Column::new("baseline_cot", "CoT (baseline)", 3),
-                Column::new("cot", "CoT", 3),
+                Column::mean_sd("baseline_cot", "CoT (baseline)", 3),
+                Column::mean_sd("cot", "CoT", 3),
                 Column::new("reduction_pct", "Reduction [\\%]", 1),
                 Column::new("t", "$t$", 2),
                 Column::new("p", "$p$", 4),
@@ -294,7 +294,7 @@ fn build_emergence(
                 Column::new("window", "Window", 0),
             ];
             for ((_, _, key), head) in CRITERIA.iter().zip(criterion_heads) {
-                columns.push(Column::new(&format!("{key}_update"), head, 0));
+                columns.push(Column::mean_sd(&format!("{key}_update"), head, 0));
                 columns.push(Column::new(&format!("{key}_reached"), "Reached", 0));
             }
             let rows = by_cond
@@ -333,7 +333,7 @@ fn build_emergence(
                 Column::new("condition", "Condition", 0),
                 Column::new("criterion", "Criterion", 0),
                 Column::new("pairs", "Seeds", 0),
-                Column::new("ratio", "Baseline / condition", 2),
+                Column::mean_sd("ratio", "Baseline / condition", 2),
                 Column::new("t", "$t$", 2),
                 Column::new("p", "$p$", 4),
             ];
