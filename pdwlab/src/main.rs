@@ -201,7 +201,7 @@ enum Command {
         /// Study id.
         #[arg(long)]
         study: i64,
-        /// Table: summary, cot_vs_baseline, emergence or emergence_vs_baseline.
+        /// Table: summary, cot_vs_baseline, speed_matched, emergence or emergence_vs_baseline.
         #[arg(long)]
         table: String,
         /// csv or latex.

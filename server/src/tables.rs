@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 use analysis::describe::{mean_sd, percent_change};
 use analysis::emergence::{self, CRITERIA, Curve};
 use analysis::report::{Cell, Column, Table};
+use analysis::speed;
 use analysis::ttest::{self, Alternative};
 use serde_json::Value;
 
@@ -16,6 +17,9 @@ use crate::store::StudyEpisode;
 
 /// The fixed-speed evaluation protocol's name in episode rows.
 pub const FIXED_SPEED: &str = "fixed_speed";
+
+/// Bin width of speed-matched comparisons [m/s].
+pub const SPEED_BIN: f64 = 0.1;
 
 /// What tables are built from: a study's episodes and its runs' step curves
 /// (condition, seed, updates of the run, curve).
@@ -32,7 +36,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 4] = [
+pub const TABLES: [(&str, &str); 5] = [
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
@@ -42,6 +46,12 @@ pub const TABLES: [(&str, &str); 4] = [
         "cot_vs_baseline",
         "CoT of each condition against the first (baseline) condition at each commanded speed: \
          reduction and paired t-test over seeds",
+    ),
+    (
+        "speed_matched",
+        "CoT speed-matched over the realised-speed range common to all conditions (Sec. IV-D: \
+         0.1 m/s bins by realised speed, averaged within bins then across bins with equal \
+         weight, per seed; mean ± s.d. across seeds)",
     ),
     (
         "emergence",
@@ -171,6 +181,59 @@ pub fn build(
                 caption: format!(
                     "{study}: evaluation under nominal dynamics at fixed commanded speeds \
                      (mean ± s.d. across seeds; CoT over episodes of at least 0.5 m)"
+                ),
+                columns,
+                rows,
+            })
+        }
+        "speed_matched" => {
+            let columns = vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("seeds", "Seeds", 0),
+                Column::new("speed_low", "From [m/s]", 2),
+                Column::new("speed_high", "To [m/s]", 2),
+                Column::new("bins", "Bins", 0),
+                Column::mean_sd("cot", "CoT (speed-matched)", 3),
+            ];
+            let eps: Vec<speed::Episode> = inputs
+                .episodes
+                .iter()
+                .filter(|e| e.row.protocol == FIXED_SPEED)
+                .filter_map(|e| {
+                    Some(speed::Episode {
+                        condition: e.condition.clone(),
+                        seed: e.seed,
+                        speed: field(&e.row.record, "mean_speed")?,
+                        value: field(&e.row.record, "cot")?,
+                    })
+                })
+                .collect();
+            let (rows, note) = match speed::compare(&eps, SPEED_BIN, None) {
+                Ok(m) => (
+                    labels
+                        .iter()
+                        .filter_map(|(id, label)| {
+                            let c = m.conditions.get(id)?;
+                            Some(vec![
+                                Cell::Text(label.clone()),
+                                Cell::Count(m.per_seed.get(id).map_or(0, |s| s.len()) as i64),
+                                Cell::Number(m.range[0]),
+                                Cell::Number(m.range[1]),
+                                Cell::Count(m.bins as i64),
+                                Cell::MeanSd(*c),
+                            ])
+                        })
+                        .collect(),
+                    String::new(),
+                ),
+                Err(e) => (Vec::new(), format!(" No comparison: {e}.")),
+            };
+            Some(Table {
+                name: format!("{study}_speed_matched"),
+                caption: format!(
+                    "{study}: speed-matched CoT ({SPEED_BIN} m/s bins over the realised-speed \
+                     range common to all conditions; bins populated by every condition and \
+                     seed){note}"
                 ),
                 columns,
                 rows,
@@ -525,5 +588,44 @@ mod tests {
             panic!()
         };
         assert!((ratio.mean - (20.0 / 5.0 + 24.0 / 6.0) / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn speed_matched_cot_uses_the_common_speed_bins() {
+        // Realised speeds: flat 0.52, 0.58, 1.02; pdw 0.50, 0.56, 1.45. The
+        // common range is [0.52, 1.02]; only its first 0.1 m/s bin holds
+        // episodes of both, so each condition is compared there alone:
+        // flat (0.60 + 0.62) / 2, pdw 0.50.
+        let mut eps = Vec::new();
+        for seed in [1, 2] {
+            for (i, (cond, v, cot)) in [
+                ("flat", 0.52, 0.60),
+                ("flat", 0.58, 0.62),
+                ("flat", 1.02, 0.80),
+                ("pdw", 0.50, 0.40),
+                ("pdw", 0.56, 0.50),
+                ("pdw", 1.45, 0.90),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let mut e = ep(cond, seed, 1.0, i as i64, cot, false);
+                e.row.record["mean_speed"] = v.into();
+                eps.push(e);
+            }
+        }
+        let inputs = Inputs {
+            episodes: &eps,
+            curves: &[],
+        };
+        let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
+        assert_eq!(t.rows.len(), 2, "{t:?}");
+        let cot = |r: &Vec<Cell>| match &r[5] {
+            Cell::MeanSd(m) => m.mean,
+            other => panic!("{other:?}"),
+        };
+        assert!((cot(&t.rows[0]) - 0.61).abs() < 1e-12, "{:?}", t.rows[0]);
+        assert!((cot(&t.rows[1]) - 0.50).abs() < 1e-12, "{:?}", t.rows[1]);
+        assert_eq!(t.rows[0][4], Cell::Count(1));
     }
 }
