@@ -952,11 +952,6 @@ impl Store {
             .map(|(_, c, s, u, k)| (c, s, u, k))
             .collect())
     }
-
-    /// Condition (id, label) of a study, in definition order.
-    pub async fn condition_labels(&self, study: i64) -> Result<Vec<(String, String)>> {
-        Ok(self.study(study).await?.condition_labels)
-    }
 }
 
 fn episode_row(r: &SqliteRow) -> Result<EpisodeRow> {

@@ -120,6 +120,13 @@ fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
     out
 }
 
+/// A number cell, or missing for no (or a non-finite) value.
+fn number(v: Option<f64>) -> Cell {
+    v.filter(|x| x.is_finite())
+        .map(Cell::Number)
+        .unwrap_or(Cell::Missing)
+}
+
 fn ms(xs: &[f64]) -> Cell {
     mean_sd(xs).map(Cell::MeanSd).unwrap_or(Cell::Missing)
 }
@@ -282,16 +289,15 @@ pub fn build(
                     };
                     // One-sided: does the condition lower CoT (Sec. V-A)?
                     let test = ttest::paired(&cv, &bv, Alternative::Less, 0.95).ok();
-                    let num = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
                     rows.push(vec![
                         Cell::Text(label.clone()),
                         Cell::Number(s as f64 / 1000.0),
                         Cell::Count(pairs.len() as i64),
                         ms(&bv),
                         ms(&cv),
-                        num(reduction),
-                        num(test.as_ref().map(|t| t.t).filter(|t| t.is_finite())),
-                        num(test.as_ref().map(|t| t.p).filter(|p| p.is_finite())),
+                        number(reduction),
+                        number(test.as_ref().map(|t| t.t)),
+                        number(test.as_ref().map(|t| t.p)),
                         Cell::Text(
                             test.as_ref()
                                 .map(|t| ttest::stars(t.p).to_string())
@@ -329,8 +335,7 @@ fn crossings_by_condition(
         .map(|(id, label)| {
             let mut per_seed = BTreeMap::new();
             let mut window = 1;
-            for (cond, seed, updates, curve) in curves.iter().filter(|c| &c.0 == id) {
-                let _ = cond;
+            for (_, seed, updates, curve) in curves.iter().filter(|c| &c.0 == id) {
                 window = emergence::scaled_window(*updates);
                 if let Ok(x) = curve.crossings(window) {
                     per_seed.insert(*seed, x);
@@ -417,18 +422,13 @@ fn build_emergence(
                     let Ok(r) = emergence::crossing_ratio(&b, &c) else {
                         continue;
                     };
-                    let num = |v: Option<f64>| {
-                        v.filter(|x| x.is_finite())
-                            .map(Cell::Number)
-                            .unwrap_or(Cell::Missing)
-                    };
                     rows.push(vec![
                         Cell::Text(label.clone()),
                         Cell::Text((*key).to_string()),
                         Cell::Count(r.pairs as i64),
                         Cell::MeanSd(r.ratio),
-                        num(r.test.as_ref().map(|t| t.t)),
-                        num(r.test.as_ref().map(|t| t.p)),
+                        number(r.test.as_ref().map(|t| t.t)),
+                        number(r.test.as_ref().map(|t| t.p)),
                     ]);
                 }
             }

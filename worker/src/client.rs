@@ -128,42 +128,47 @@ impl Client {
         Self::decode("claim", a).map(Some)
     }
 
+    /// POSTs `body` to `/api/worker/runs/{run}/{action}` and decodes the answer.
+    fn run_call<B: Serialize, T: DeserializeOwned>(
+        &self,
+        run: i64,
+        action: &str,
+        body: &B,
+    ) -> Result<T> {
+        let what = format!("/api/worker/runs/{run}/{action}");
+        let a = self.post(&what, body)?;
+        Self::decode(&what, a)
+    }
+
+    fn lease(lease: &str) -> Lease {
+        Lease {
+            lease: lease.into(),
+        }
+    }
+
     /// Renews the lease.
     pub fn heartbeat(&self, run: i64, lease: &str) -> Result<HeartbeatReply> {
-        let what = format!("/api/worker/runs/{run}/heartbeat");
-        let a = self.post(
-            &what,
-            &Lease {
-                lease: lease.into(),
-            },
-        )?;
-        Self::decode(&what, a)
+        self.run_call(run, "heartbeat", &Self::lease(lease))
     }
 
     /// Sends logged updates.
     pub fn curve(&self, run: i64, lease: &str, rows: Vec<serde_json::Value>) -> Result<()> {
-        let what = format!("/api/worker/runs/{run}/curve");
-        let a = self.post(
-            &what,
-            &CurveBatch {
-                lease: lease.into(),
-                rows,
-            },
-        )?;
-        Self::decode::<serde_json::Value>(&what, a).map(|_| ())
+        let body = CurveBatch {
+            lease: lease.into(),
+            rows,
+        };
+        self.run_call::<_, serde_json::Value>(run, "curve", &body)
+            .map(|_| ())
     }
 
     /// Sends evaluation episodes.
     pub fn episodes(&self, run: i64, lease: &str, rows: Vec<EpisodeRow>) -> Result<()> {
-        let what = format!("/api/worker/runs/{run}/episodes");
-        let a = self.post(
-            &what,
-            &EpisodeBatch {
-                lease: lease.into(),
-                rows,
-            },
-        )?;
-        Self::decode::<serde_json::Value>(&what, a).map(|_| ())
+        let body = EpisodeBatch {
+            lease: lease.into(),
+            rows,
+        };
+        self.run_call::<_, serde_json::Value>(run, "episodes", &body)
+            .map(|_| ())
     }
 
     /// Uploads the checkpoint written after `update`.
@@ -202,40 +207,25 @@ impl Client {
 
     /// Marks the run succeeded.
     pub fn complete(&self, run: i64, lease: &str) -> Result<()> {
-        let what = format!("/api/worker/runs/{run}/complete");
-        let a = self.post(
-            &what,
-            &Lease {
-                lease: lease.into(),
-            },
-        )?;
-        Self::decode::<serde_json::Value>(&what, a).map(|_| ())
+        self.run_call::<_, serde_json::Value>(run, "complete", &Self::lease(lease))
+            .map(|_| ())
     }
 
     /// Reports a failed attempt.
     pub fn fail(&self, run: i64, lease: &str, reason: &str, permanent: bool) -> Result<()> {
-        let what = format!("/api/worker/runs/{run}/fail");
-        let a = self.post(
-            &what,
-            &FailRequest {
-                lease: lease.into(),
-                reason: reason.into(),
-                permanent,
-            },
-        )?;
-        Self::decode::<serde_json::Value>(&what, a).map(|_| ())
+        let body = FailRequest {
+            lease: lease.into(),
+            reason: reason.into(),
+            permanent,
+        };
+        self.run_call::<_, serde_json::Value>(run, "fail", &body)
+            .map(|_| ())
     }
 
     /// Gives the run back without spending the attempt.
     pub fn release(&self, run: i64, lease: &str) -> Result<()> {
-        let what = format!("/api/worker/runs/{run}/release");
-        let a = self.post(
-            &what,
-            &Lease {
-                lease: lease.into(),
-            },
-        )?;
-        Self::decode::<serde_json::Value>(&what, a).map(|_| ())
+        self.run_call::<_, serde_json::Value>(run, "release", &Self::lease(lease))
+            .map(|_| ())
     }
 }
 
