@@ -118,18 +118,78 @@ async function viewStudy(root, id) {
       ...study.condition_labels.map(([cond, label]) => el("tr", {}, el("th", {}, label), ...seeds.map((s) => cell(cond, s)))),
     ),
   );
-  const tableLinks = el(
-    "ul",
-    {},
-    ...tables.map((t) => el("li", {}, `${t.name}: `, el("a", { href: t.csv }, "CSV"), " ", el("a", { href: t.latex }, "LaTeX"), ` — ${t.description}`)),
+  const head = [el("h2", {}, `Study ${study.id}: ${study.name} (${study.scale})`), el("p", {}, study.title), grid];
+  const res = await results(study, runs, tables);
+  // Only what changed is replaced: the results stay in the page (and a
+  // download link under the pointer stays attached) between refreshes.
+  if (root.dataset.view !== `study:${study.id}`) {
+    root.dataset.view = `study:${study.id}`;
+    root.replaceChildren(el("div", { id: "study-head" }), el("div", { id: "study-results" }));
+  }
+  root.querySelector("#study-head").replaceChildren(...head);
+  const holder = root.querySelector("#study-results");
+  if (holder.firstChild !== res) holder.replaceChildren(res);
+}
+
+// LaTeX headings (`$v^*$ [m/s]`) as plain text.
+const plainHeading = (h) => h.replace(/\\%/g, "%").replace(/\\geq/g, "≥").replace(/[$\\{}^]/g, "").replace(/\s+/g, " ").trim();
+
+function cellText(c, col) {
+  if (c === null || c === undefined) return "–";
+  if (typeof c === "string") return c;
+  if (typeof c === "number") return Number.isInteger(c) && col.digits === 0 ? String(c) : num(c, col.digits);
+  if (typeof c === "object" && "mean" in c) return `${num(c.mean, col.digits)} ± ${num(c.sd, col.digits)}`;
+  return String(c);
+}
+
+function renderTable(t) {
+  return el(
+    "table",
+    { class: "result", "data-table": t.name },
+    el("caption", {}, t.caption),
+    el("thead", {}, el("tr", {}, ...t.columns.map((c) => el("th", {}, plainHeading(c.heading) || c.key)))),
+    el("tbody", {}, ...t.rows.map((row) => el("tr", {}, ...row.map((c, i) => el("td", {}, cellText(c, t.columns[i])))))),
   );
-  root.replaceChildren(
-    el("h2", {}, `Study ${study.id}: ${study.name} (${study.scale})`),
-    el("p", {}, study.title),
-    grid,
-    el("h3", {}, "Tables"),
-    tableLinks,
+}
+
+// Figures and tables only change when a run finishes: they are fetched
+// again only then, and the same nodes are shown between refreshes.
+let resultsCache = { key: null, node: null };
+
+async function results(study, runs, tables) {
+  const done = runs.filter((r) => r.status === "succeeded").map((r) => r.id).join(",");
+  const key = `${study.id}:${done}`;
+  if (resultsCache.key === key) return resultsCache.node;
+  const figures = await api(`/api/studies/${study.id}/figures`);
+  const figNodes = await Promise.all(
+    figures.map(async (f) => {
+      const svg = await fetch(f.svg).then((r) => r.text());
+      const holder = el("div", { class: "svg" });
+      // The SVG is drawn by our own server from stored numbers.
+      holder.innerHTML = svg;
+      return el(
+        "figure",
+        { "data-figure": f.name },
+        holder,
+        el("figcaption", {}, `${f.description} `, el("a", { href: `${f.svg}?download=1`, download: `${study.name}_${f.name}.svg` }, "SVG")),
+      );
+    }),
   );
+  const tableNodes = await Promise.all(
+    tables.map(async (t) => {
+      const data = await api(`/api/studies/${study.id}/tables/${t.name}`);
+      return el(
+        "section",
+        { class: "table", "data-table": t.name },
+        el("h4", {}, t.name, " ", el("a", { href: t.csv, download: `${data.name}.csv`, class: "csv" }, "CSV"), " ", el("a", { href: t.latex, download: `${data.name}.tex`, class: "latex" }, "LaTeX")),
+        el("p", { class: "small" }, t.description),
+        renderTable(data),
+      );
+    }),
+  );
+  const node = el("div", { id: "results" }, el("h3", {}, "Results"), el("div", { class: "figures" }, ...figNodes), el("h3", {}, "Tables"), ...tableNodes);
+  resultsCache = { key, node };
+  return node;
 }
 
 // A line plot of one logged quantity against the update index.
@@ -225,6 +285,7 @@ async function refresh() {
     const h = await api("/api/health");
     $("#health").textContent = h.status;
     const [, kind, id] = (location.hash || "#/").split("/");
+    if (kind !== "study") root.dataset.view = "";
     if (kind === "study") await viewStudy(root, id);
     else if (kind === "run") await viewRun(root, id);
     else await viewStudies(root);

@@ -2,7 +2,7 @@
 //!
 //! Cells keep their numbers (a mean ± s.d. stays two numbers), so the CSV
 //! is machine-readable (`x_mean`, `x_sd` columns) while LaTeX prints
-//! `0.592 $\pm$ 0.031`.
+//! `$0.592{\pm}0.031$` in the paper's own style (`tabular` with `\hline`).
 
 use serde::Serialize;
 
@@ -170,7 +170,7 @@ impl Table {
             .columns
             .iter()
             .enumerate()
-            .map(|(i, _)| if i == 0 { 'l' } else { 'r' })
+            .map(|(i, _)| if i == 0 { 'l' } else { 'c' })
             .collect();
         let mut out = String::new();
         out += "\\begin{table}[t]\n\\centering\n";
@@ -188,10 +188,10 @@ impl Table {
             })
             .collect();
         out += &format!("\\label{{tab:{label}}}\n");
-        out += &format!("\\begin{{tabular}}{{{align}}}\n\\toprule\n");
+        out += &format!("\\begin{{tabular}}{{{align}}}\n\\hline\n");
         let heads: Vec<String> = self.columns.iter().map(|c| c.heading.clone()).collect();
         out += &heads.join(" & ");
-        out += " \\\\\n\\midrule\n";
+        out += " \\\\\n\\hline\n";
         for row in &self.rows {
             let cells: Vec<String> = self
                 .columns
@@ -203,7 +203,7 @@ impl Table {
                     Cell::Number(x) => fixed(*x, c.digits),
                     Cell::MeanSd(m) => {
                         format!(
-                            "{} $\\pm$ {}",
+                            "${}{{\\pm}}{}$",
                             fixed(m.mean, c.digits),
                             fixed(m.sd, c.digits)
                         )
@@ -214,7 +214,7 @@ impl Table {
             out += &cells.join(" & ");
             out += " \\\\\n";
         }
-        out += "\\bottomrule\n\\end{tabular}\n\\end{table}\n";
+        out += "\\hline\n\\end{tabular}\n\\end{table}\n";
         out
     }
 }
@@ -273,12 +273,15 @@ mod tests {
             "{tex}"
         );
         assert!(
-            tex.contains("Flat (baseline) & 5 & 0.592 $\\pm$ 0.031 \\\\"),
+            tex.contains("Flat (baseline) & 5 & $0.592{\\pm}0.031$ \\\\"),
             "{tex}"
         );
         assert!(tex.contains("Slope, VB & 0 & -- \\\\"), "{tex}");
         assert!(tex.starts_with("\\begin{table}") && tex.ends_with("\\end{table}\n"));
         assert!(tex.contains("\\label{tab:summary}"), "{tex}");
+        // The paper's style: \hline rules, no booktabs.
+        assert_eq!(tex.matches("\\hline").count(), 3, "{tex}");
+        assert!(!tex.contains("rule"), "{tex}");
     }
 
     #[test]

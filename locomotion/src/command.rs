@@ -99,6 +99,42 @@ pub fn sample(rng: &mut ChaCha8Rng, ctx: &CommandContext) -> [f64; 3] {
     dead_zone(c)
 }
 
+/// Commands slower than this [m/s] are spin or stand, excluded from the
+/// directional bins (App. F: |v_cmd| < 0.3 m/s).
+pub const MOVING_SPEED: f64 = 0.3;
+/// Yaw rate [rad/s] from which a moving command is `walk_turn`. The paper
+/// gives the bins' sizes, not this edge: 0.3 of the ±0.8 rad/s range gives
+/// its proportion (1183 of 1878 moving episodes).
+pub const TURN_RATE: f64 = 0.3;
+/// Half-width [deg] of the forward and backward sectors about the x axis;
+/// the rest of the moving, non-turning commands are lateral. The paper
+/// gives only the bins' sizes (368 / 55 / 272 of 695 per 2000 episodes):
+/// over the deployment box, 33° gives 362 / 61 / 278, the closest whole
+/// degree (30° gives 342 / 54 / 305, 35° 373 / 66 / 261).
+pub const SAGITTAL_SECTOR_DEG: f64 = 33.0;
+
+/// The directional bin of a commanded (v_x*, v_y*, ω_z*) (App. F), None
+/// for spin and stand commands, which are excluded.
+pub fn direction_bin(c: [f64; 3]) -> Option<&'static str> {
+    if c[0].hypot(c[1]) < MOVING_SPEED {
+        return None;
+    }
+    if c[2].abs() >= TURN_RATE {
+        return Some("walk_turn");
+    }
+    let psi = c[1].atan2(c[0]).abs().to_degrees();
+    Some(if psi <= SAGITTAL_SECTOR_DEG {
+        "forward"
+    } else if psi >= 180.0 - SAGITTAL_SECTOR_DEG {
+        "backward"
+    } else {
+        "lateral"
+    })
+}
+
+/// The directional bins in the paper's order (App. F, Table appf1).
+pub const DIRECTION_BINS: [&str; 4] = ["forward", "backward", "lateral", "walk_turn"];
+
 /// One environment's command: the target, what the filter has reached, and
 /// when it is next resampled.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -16,6 +16,7 @@ pub mod error;
 pub mod reward;
 pub mod run;
 pub mod spec;
+pub mod stride;
 pub mod task;
 
 pub use error::{LocoError, Result};

@@ -12,13 +12,17 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use candle_core::DType;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rl::{Policy, PpoConfig, Trainer, VecEnv};
 use serde::{Deserialize, Serialize};
 use sim::{Randomization, Robot};
 
+use crate::command::{self, CommandContext};
 use crate::curriculum::Schedule;
 use crate::error::{LocoError, Result};
 use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
+use crate::stride::{PhaseBins, PhaseMetrics};
 use crate::task::{CurriculumState, EpisodeSummary, LocomotionEnv, RolloutStats, TaskOptions};
 
 /// Everything that defines a run.
@@ -253,7 +257,8 @@ pub fn train(
                 history: spec.scale.history,
                 episode_seconds: spec.scale.episode_seconds,
                 guidance: true,
-                fixed_command: None,
+                fixed_commands: None,
+                record_strides: false,
                 randomization: training_randomization(&spec.scale),
             },
         )
@@ -391,10 +396,96 @@ pub fn read_log(dir: &Path) -> Result<Vec<UpdateLog>> {
         .collect()
 }
 
+/// An evaluation protocol, under nominal dynamics with guidance off
+/// (Sec. IV-D). Each environment runs one episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Protocol {
+    /// The forward study's fixed commanded speed v_x* [m/s] (Sec. V-A).
+    FixedSpeed(f64),
+    /// The forward-only phase protocol: v_x* ~ U(0.4, 1.6) m/s, v_y* and
+    /// yaw rate zero (Sec. IV-D "Phase-Resolved Joint Power").
+    ForwardPhase,
+    /// The omnidirectional random-command protocol (App. F): one command
+    /// per episode from the full deployment distribution (no curriculum),
+    /// binned afterwards by [`command::direction_bin`].
+    OmniRandom,
+    /// Push recovery at a fixed forward speed: the training pushes
+    /// (tab:impl_sim: Δv ~ U(±0.5) m/s every 5 s) under otherwise nominal
+    /// dynamics; reported as survival (Sec. V-A).
+    PushRecovery(f64),
+}
+
+/// Commanded forward speed of the push-recovery protocol [m/s] (the paper
+/// does not give one; the forward study's middle speed).
+pub const PUSH_SPEED: f64 = 1.0;
+
+/// The phase protocol's commanded-speed range [m/s] (Sec. IV-D).
+pub const PHASE_SPEEDS: [f64; 2] = [0.4, 1.6];
+
+impl Protocol {
+    /// The name stored with each episode.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Protocol::FixedSpeed(_) => "fixed_speed",
+            Protocol::ForwardPhase => "forward_phase",
+            Protocol::OmniRandom => "omni_random",
+            Protocol::PushRecovery(_) => "push_recovery",
+        }
+    }
+
+    /// The commanded speed, 0 where the protocol draws commands.
+    pub fn speed(&self) -> f64 {
+        match self {
+            Protocol::FixedSpeed(v) | Protocol::PushRecovery(v) => *v,
+            Protocol::ForwardPhase | Protocol::OmniRandom => 0.0,
+        }
+    }
+
+    /// The dynamics of the protocol's episodes: nominal, with pushes for
+    /// push recovery.
+    fn randomization(&self) -> Randomization {
+        let nominal = evaluation_randomization();
+        match self {
+            Protocol::PushRecovery(_) => {
+                let paper = Randomization::paper();
+                Randomization {
+                    push_interval: paper.push_interval,
+                    push_velocity: paper.push_velocity,
+                    ..nominal
+                }
+            }
+            _ => nominal,
+        }
+    }
+
+    /// Each episode's command, drawn from `seed` where the protocol draws.
+    fn commands(&self, episodes: usize, seed: u64) -> Vec<[f64; 3]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9A5E_0000);
+        match self {
+            Protocol::FixedSpeed(v) | Protocol::PushRecovery(v) => vec![[*v, 0.0, 0.0]; episodes],
+            Protocol::ForwardPhase => (0..episodes)
+                .map(|_| [rng.random_range(PHASE_SPEEDS[0]..PHASE_SPEEDS[1]), 0.0, 0.0])
+                .collect(),
+            Protocol::OmniRandom => {
+                // The deployment distribution: no curriculum, all sectors, full yaw range.
+                let ctx = CommandContext {
+                    set: CommandSet::Omni,
+                    curriculum: false,
+                    beta: 1.0,
+                    speed_range: [0.0, 0.0],
+                };
+                (0..episodes)
+                    .map(|_| command::sample(&mut rng, &ctx))
+                    .collect()
+            }
+        }
+    }
+}
+
 /// The evaluation's summary over its episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
-    /// Commanded speed [m/s].
+    /// Commanded speed [m/s] (0 where the protocol draws commands).
     pub speed: f64,
     /// Episodes.
     pub episodes: usize,
@@ -417,15 +508,22 @@ pub struct EvalReport {
     pub gait_symmetry: Option<f64>,
     /// Mean step events per episode.
     pub step_events: f64,
+    /// Mean positive-work shares of the sagittal groups (ankle pitch, knee,
+    /// hip pitch) [%].
+    pub group_work_shares: Option<[f64; 3]>,
+    /// Table appjoint2's metrics over every populated speed bin of the
+    /// pooled strides (App. C), None without accepted strides in 0.5–1.4 m/s.
+    pub phase: Option<PhaseMetrics>,
     /// Every episode.
     pub records: Vec<EpisodeSummary>,
 }
 
-/// Evaluates the latest checkpoint of run `dir` at forward speed `speed`
-/// over `episodes` episodes (one per environment), guidance off.
+/// Evaluates the latest checkpoint of run `dir` under `protocol` over
+/// `episodes` episodes (one per environment), guidance off, recording each
+/// episode's strides (App. C).
 pub fn evaluate(
     dir: &Path,
-    speed: f64,
+    protocol: Protocol,
     episodes: usize,
     threads: usize,
     seed: u64,
@@ -447,6 +545,7 @@ pub fn evaluate(
             problem: "must be at least 1".into(),
         });
     }
+    let speed = protocol.speed();
     if !speed.is_finite() {
         return Err(LocoError::Spec {
             at: "eval".into(),
@@ -463,10 +562,11 @@ pub fn evaluate(
             seed: seed ^ 0xE7A1_0000,
             threads,
             history: spec.scale.history,
-            episode_seconds: spec.scale.episode_seconds,
+            episode_seconds: spec.scale.eval_episode_seconds,
             guidance: false,
-            fixed_command: Some([speed, 0.0, 0.0]),
-            randomization: evaluation_randomization(),
+            fixed_commands: Some(protocol.commands(episodes, seed)),
+            record_strides: true,
+            randomization: protocol.randomization(),
         },
     )?;
     let mut policy = Policy::load(&rd.checkpoint())?;
@@ -557,6 +657,24 @@ pub fn evaluate(
         cot_neg: mean_opt(&|e| e.cot_split().map(|c| c.1)),
         gait_symmetry: mean_opt(&|e| e.gait_symmetry()),
         step_events: mean(&|e| e.step_events as f64),
+        group_work_shares: {
+            let shares: Vec<[f64; 3]> = records
+                .iter()
+                .filter_map(|e| e.group_work_shares())
+                .collect();
+            (!shares.is_empty()).then(|| {
+                std::array::from_fn(|g| {
+                    shares.iter().map(|s| s[g]).sum::<f64>() / shares.len() as f64
+                })
+            })
+        },
+        phase: {
+            let mut pooled = PhaseBins::default();
+            for e in &records {
+                pooled.merge(&e.phase);
+            }
+            pooled.profile(&pooled.populated()).map(|p| p.metrics())
+        },
         records,
     })
 }

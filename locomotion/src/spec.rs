@@ -181,8 +181,10 @@ settings! {
         lstm_head: Vec<usize> = vec![256, 128],
         /// Control steps stacked in the observation (5).
         history: usize = 5,
-        /// Episode length [s] (20).
+        /// Training episode length [s] (20).
         episode_seconds: f64 = 20.0,
+        /// Evaluation episode length [s] (20, as in training at the paper's scale).
+        eval_episode_seconds: f64 = 20.0,
         /// Write a checkpoint every this many updates.
         checkpoint_every: u64 = 100,
         /// Domain randomisation of tab:impl_sim during training.
@@ -192,6 +194,14 @@ settings! {
         eval_speeds: Vec<f64> = vec![0.5, 1.0, 1.5, 2.0],
         /// Evaluation episodes per commanded speed.
         eval_episodes: usize = 50,
+        /// Episodes of the forward-only phase protocol, v_x* ~ U(0.4, 1.6)
+        /// m/s (Sec. IV-D; the paper gives no count); 0 skips it.
+        phase_episodes: usize = 100,
+        /// Episodes of the omnidirectional random-command protocol (App. F:
+        /// 2000), for conditions with omnidirectional commands; 0 skips it.
+        omni_episodes: usize = 2000,
+        /// Push-recovery episodes at 1.0 m/s (the paper gives no count); 0 skips it.
+        push_episodes: usize = 50,
     }
 }
 
@@ -313,6 +323,9 @@ impl Scale {
         }
         if !(self.episode_seconds > 0.0 && self.episode_seconds.is_finite()) {
             return Err(bad("episode_seconds", "must be positive".into()));
+        }
+        if !(self.eval_episode_seconds > 0.0 && self.eval_episode_seconds.is_finite()) {
+            return Err(bad("eval_episode_seconds", "must be positive".into()));
         }
         if !matches!(self.policy_override.as_str(), "" | "mlp" | "lstm") {
             return Err(bad(

@@ -17,6 +17,7 @@ use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coe
 use crate::error::{LocoError, Result};
 use crate::reward::{self, JointGroup, NUM_TERMS, PdwSettings, StepState};
 use crate::spec::{CommandSet, Condition, VbCap};
+use crate::stride::{self, LegSample, PhaseBins};
 
 /// Action scale about the default pose (tab:impl_sim: 0.25).
 pub const ACTION_SCALE: f32 = 0.25;
@@ -43,8 +44,12 @@ pub struct TaskOptions {
     /// Training-time guidance (tilt, PDW terms, command curriculum). Off for
     /// evaluation, which is under nominal dynamics (Sec. IV-D).
     pub guidance: bool,
-    /// Hold this command for whole episodes (evaluation); otherwise sample.
-    pub fixed_command: Option<[f64; 3]>,
+    /// Environment i holds `fixed_commands[i]` for whole episodes
+    /// (evaluation); otherwise commands are sampled.
+    pub fixed_commands: Option<Vec<[f64; 3]>>,
+    /// Segment each leg's strides and keep their phase-resolved sagittal
+    /// power ([`EpisodeSummary::phase`]; evaluation only: it costs memory).
+    pub record_strides: bool,
     /// Domain randomisation.
     pub randomization: Randomization,
 }
@@ -82,6 +87,14 @@ pub struct EpisodeSummary {
     pub episode_return: f64,
     /// Mean linear-velocity tracking kernel over the full episode length.
     pub tracking_kernel: f64,
+    /// Positive work W⁺_j of the sagittal groups (ankle pitch, knee, hip
+    /// pitch; left + right) [J] (Sec. IV-D joint-level work).
+    #[serde(default)]
+    pub group_work_pos: [f64; 3],
+    /// Both legs' accepted strides, binned by speed (App. C); empty unless
+    /// the task records strides.
+    #[serde(default, skip_serializing_if = "PhaseBins::is_empty")]
+    pub phase: PhaseBins,
 }
 
 impl EpisodeSummary {
@@ -104,6 +117,13 @@ impl EpisodeSummary {
     pub fn gait_symmetry(&self) -> Option<f64> {
         let [l, r] = self.stance_mean;
         (l.max(r) > 0.0).then(|| l.min(r) / l.max(r))
+    }
+
+    /// Shares of positive work within the three sagittal groups [%]
+    /// (ankle pitch, knee, hip pitch; Sec. IV-D), None without any.
+    pub fn group_work_shares(&self) -> Option<[f64; 3]> {
+        let total: f64 = self.group_work_pos.iter().sum();
+        (total > 0.0).then(|| self.group_work_pos.map(|w| 100.0 * w / total))
     }
 }
 
@@ -146,6 +166,8 @@ struct EnvState {
     err_xy: f64,
     work_pos: f64,
     work_neg: f64,
+    group_work: [f64; 3],
+    legs: [Vec<LegSample>; 2],
     rng: ChaCha8Rng,
 }
 
@@ -184,6 +206,8 @@ pub struct LocomotionEnv {
     q_default: Vec<f32>,
     limits: Vec<(f32, f32)>,
     groups: Vec<JointGroup>,
+    /// Per actuator: its sagittal group (stride::GROUPS) and leg (0 left).
+    sagittal: Vec<Option<(usize, usize)>>,
     contact_exempt: Vec<bool>,
     terminal_bodies: Vec<usize>,
     envs: Vec<EnvState>,
@@ -260,6 +284,20 @@ impl LocomotionEnv {
             .iter()
             .map(|a| JointGroup::of(&a.name))
             .collect();
+        let sagittal = model
+            .actuators
+            .iter()
+            .map(|a| {
+                let leg = if a.name.starts_with("left_") {
+                    0
+                } else if a.name.starts_with("right_") {
+                    1
+                } else {
+                    return None;
+                };
+                stride::group_of(&a.name).map(|g| (g, leg))
+            })
+            .collect();
         // Term 14 sums over every body except the ankles.
         let contact_exempt = model
             .bodies
@@ -311,6 +349,8 @@ impl LocomotionEnv {
                     err_xy: 0.0,
                     work_pos: 0.0,
                     work_neg: 0.0,
+                    group_work: [0.0; 3],
+                    legs: [Vec::new(), Vec::new()],
                     rng,
                 }
             })
@@ -330,6 +370,7 @@ impl LocomotionEnv {
             q_default,
             limits,
             groups,
+            sagittal,
             contact_exempt,
             terminal_bodies,
             envs,
@@ -477,8 +518,8 @@ impl LocomotionEnv {
     }
 
     fn new_target(&mut self, i: usize) -> [f64; 3] {
-        if let Some(c) = self.opts.fixed_command {
-            return c;
+        if let Some(c) = self.opts.fixed_commands.as_ref().and_then(|c| c.get(i)) {
+            return *c;
         }
         let ctx = self.command_context();
         sample(&mut self.envs[i].rng, &ctx)
@@ -510,6 +551,8 @@ impl LocomotionEnv {
         e.err_xy = 0.0;
         e.work_pos = 0.0;
         e.work_neg = 0.0;
+        e.group_work = [0.0; 3];
+        e.legs.iter_mut().for_each(Vec::clear);
         let (o, c) = self.observation(i);
         self.actor.reset(i, &o);
         self.critic.reset(i, &c);
@@ -690,6 +733,16 @@ impl LocomotionEnv {
             let err_xy = (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]);
             let wp: f64 = frame.work_pos.iter().map(|x| *x as f64).sum();
             let wn: f64 = frame.work_neg.iter().map(|x| *x as f64).sum();
+            let mut group_work = [0.0; 3];
+            let mut leg_power = [[0.0; 3]; 2];
+            for (j, s) in self.sagittal.iter().enumerate() {
+                if let Some((g, leg)) = *s {
+                    group_work[g] += frame.work_pos[j] as f64;
+                    // Net power over the step, per nominal kilogram (App. C).
+                    leg_power[leg][g] =
+                        (frame.work_pos[j] - frame.work_neg[j]) as f64 / (self.dt * COT_MASS);
+                }
+            }
             let qd = frame.qd.clone();
             let pos = [frame.base_pos[0] as f64, frame.base_pos[1] as f64];
             let dt = self.dt;
@@ -703,6 +756,18 @@ impl LocomotionEnv {
             e.err_xy += err_xy;
             e.work_pos += wp;
             e.work_neg += wn;
+            for (a, w) in e.group_work.iter_mut().zip(group_work) {
+                *a += w;
+            }
+            if self.opts.record_strides {
+                for (k, leg) in e.legs.iter_mut().enumerate() {
+                    leg.push(LegSample {
+                        contact: feet[k],
+                        power: leg_power[k],
+                        speed: v[0] as f64,
+                    });
+                }
+            }
             for (k, &down) in feet.iter().enumerate() {
                 if down {
                     if !e.contact_prev[k] {
@@ -747,6 +812,16 @@ impl LocomotionEnv {
                     ],
                     episode_return: e.ret,
                     tracking_kernel: e.f1_sum / self.episode_steps as f64,
+                    group_work_pos: e.group_work,
+                    phase: {
+                        let mut bins = PhaseBins::default();
+                        for leg in &e.legs {
+                            for s in stride::strides(leg, dt) {
+                                bins.add(&s);
+                            }
+                        }
+                        bins
+                    },
                 };
                 out.episode_returns[i] = Some(e.ret as f32);
                 self.finished.push(summary);

@@ -348,7 +348,13 @@ fn episode_cot_split_and_gait_symmetry() {
         stance_mean: [0.4, 0.2],
         episode_return: 0.0,
         tracking_kernel: 0.9,
+        group_work_pos: [20.0, 50.0, 130.0],
+        phase: Default::default(),
     };
+    // Shares within the three sagittal groups (Sec. IV-D), summing to 100 %.
+    let shares = e.group_work_shares().unwrap();
+    assert!(close(shares[0], 10.0, 1e-12) && close(shares[1], 25.0, 1e-12));
+    assert!(close(shares.iter().sum::<f64>(), 100.0, 1e-12));
     // CoT = (W⁺ + W⁻)/(m g d) with m = 33.34 kg, g = 9.81 (Sec. IV-D).
     let mgd = 33.34 * 9.81 * 10.0;
     assert!(close(e.cot().unwrap(), 500.0 / mgd, 1e-12));
@@ -364,4 +370,47 @@ fn episode_cot_split_and_gait_symmetry() {
     assert_eq!(e.gait_symmetry(), Some(0.0));
     e.stance_mean = [0.0, 0.0];
     assert_eq!(e.gait_symmetry(), None);
+}
+
+#[test]
+fn direction_bins_of_the_omni_protocol_reproduce_the_papers_proportions() {
+    use locomotion::command::{self, CommandContext, direction_bin};
+    use rand::SeedableRng;
+    // Hand-placed commands.
+    assert_eq!(direction_bin([0.2, 0.1, 0.5]), None); // spin
+    assert_eq!(direction_bin([0.0, 0.0, 0.0]), None); // stand
+    assert_eq!(direction_bin([1.0, 0.5, 0.0]), Some("forward")); // 26.6°
+    assert_eq!(direction_bin([1.0, 0.7, 0.0]), Some("lateral")); // 35° > 33°
+    assert_eq!(direction_bin([-0.6, -0.2, 0.1]), Some("backward"));
+    assert_eq!(direction_bin([0.0, -0.6, 0.0]), Some("lateral"));
+    assert_eq!(direction_bin([1.0, 0.0, -0.4]), Some("walk_turn"));
+    // Over the deployment distribution, App. F's 2000 episodes per seed
+    // split 122 spin/stand, 1183 walk_turn and 368 / 55 / 272.
+    let ctx = CommandContext {
+        set: locomotion::spec::CommandSet::Omni,
+        curriculum: false,
+        beta: 1.0,
+        speed_range: [0.0, 0.0],
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let n = 40_000;
+    let mut counts = std::collections::BTreeMap::new();
+    for _ in 0..n {
+        let bin = direction_bin(command::sample(&mut rng, &ctx)).unwrap_or("excluded");
+        *counts.entry(bin).or_insert(0usize) += 1;
+    }
+    let per2000 = |k: &str| 2000.0 * counts.get(k).copied().unwrap_or(0) as f64 / n as f64;
+    for (bin, paper, tol) in [
+        ("excluded", 122.0, 15.0),
+        ("walk_turn", 1183.0, 20.0),
+        ("forward", 368.0, 15.0),
+        ("backward", 55.0, 10.0),
+        ("lateral", 272.0, 15.0),
+    ] {
+        let got = per2000(bin);
+        assert!(
+            (got - paper).abs() < tol,
+            "{bin}: {got:.0} per 2000, paper {paper}"
+        );
+    }
 }

@@ -20,7 +20,8 @@ fn opts(envs: usize, fixed: Option<[f64; 3]>) -> TaskOptions {
         history: 5,
         episode_seconds: 20.0,
         guidance: true,
-        fixed_command: fixed,
+        fixed_commands: fixed.map(|c| vec![c; envs]),
+        record_strides: false,
         randomization: Randomization::none(),
     }
 }
@@ -318,7 +319,7 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     let e = run::train(&smoke_spec(43, &[]), &a, 1, |_, _| {}, &|| false).unwrap_err();
     assert!(e.to_string().contains("different run"), "{e}");
     // Evaluation under nominal dynamics returns one record per episode.
-    let r = run::evaluate(&a, 1.0, 3, 1, 0, None).unwrap();
+    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 3, 1, 0, None).unwrap();
     assert_eq!(r.episodes, 3);
     assert!((0.0..=1.0).contains(&r.survival));
     assert!(r.tracking_error.is_finite() && r.records.iter().all(|e| e.steps > 0));

@@ -63,7 +63,11 @@ enum Command {
         /// Run directory written by `pdwlab train`.
         #[arg(long)]
         run: PathBuf,
-        /// Commanded forward speed [m/s].
+        /// Evaluation protocol: the fixed commanded speed `--speed`, or the
+        /// forward-only phase protocol (v_x* ~ U(0.4, 1.6) m/s).
+        #[arg(long, value_enum, default_value_t = EvalProtocol::FixedSpeed)]
+        protocol: EvalProtocol,
+        /// Commanded forward speed [m/s] (fixed-speed protocol).
         #[arg(long, default_value_t = 1.0)]
         speed: f64,
         /// Episodes (one per environment).
@@ -310,6 +314,19 @@ enum BenchCommand {
     },
 }
 
+/// `pdwlab eval --protocol`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum EvalProtocol {
+    /// The fixed commanded speed `--speed` (Sec. V-A).
+    FixedSpeed,
+    /// v_x* ~ U(0.4, 1.6) m/s, for the phase-resolved joint power (Sec. IV-D).
+    ForwardPhase,
+    /// One command per episode from the omnidirectional deployment distribution (App. F).
+    OmniRandom,
+    /// `--speed` with the training pushes, for push-recovery survival.
+    PushRecovery,
+}
+
 #[derive(Subcommand)]
 enum StatsCommand {
     /// Paired t-test of mean(a − b) over rows (one seed per row).
@@ -457,6 +474,7 @@ fn main() -> Result<()> {
         }),
         Command::Eval {
             run,
+            protocol,
             speed,
             episodes,
             seed,
@@ -464,7 +482,21 @@ fn main() -> Result<()> {
             json,
             trace,
         } => with_threads(threads, || {
-            run_cmd::eval(&run, speed, episodes, threads, seed, json, trace.as_deref())
+            let protocol = match protocol {
+                EvalProtocol::FixedSpeed => locomotion::run::Protocol::FixedSpeed(speed),
+                EvalProtocol::ForwardPhase => locomotion::run::Protocol::ForwardPhase,
+                EvalProtocol::OmniRandom => locomotion::run::Protocol::OmniRandom,
+                EvalProtocol::PushRecovery => locomotion::run::Protocol::PushRecovery(speed),
+            };
+            run_cmd::eval(
+                &run,
+                protocol,
+                episodes,
+                threads,
+                seed,
+                json,
+                trace.as_deref(),
+            )
         }),
         Command::Stats { command } => match command {
             StatsCommand::PairedT {

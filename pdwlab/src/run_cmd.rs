@@ -77,7 +77,7 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 /// Evaluates a run at one forward speed and prints the summary.
 pub fn eval(
     dir: &Path,
-    speed: f64,
+    protocol: run::Protocol,
     episodes: usize,
     threads: usize,
     seed: u64,
@@ -92,7 +92,7 @@ pub fn eval(
     };
     let r = run::evaluate(
         dir,
-        speed,
+        protocol,
         episodes,
         threads,
         seed,
@@ -111,14 +111,18 @@ pub fn eval(
             "gait_symmetry": r.gait_symmetry,
             "step_events": r.step_events,
             "episodes": r.episodes,
+            "protocol": protocol.name(),
             "speed": r.speed,
+            "group_work_shares": r.group_work_shares,
+            "phase": r.phase,
         });
         println!("{v}");
     } else {
         let o = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
         println!(
-            "{} episodes at {:.2} m/s: survival {:.3}, tracking error {:.3} m/s, mean speed {:.3} m/s, distance {:.2} m, CoT {} (+{} / −{}), gait symmetry {}, step events {:.1}",
+            "{} {} episodes at {:.2} m/s: survival {:.3}, tracking error {:.3} m/s, mean speed {:.3} m/s, distance {:.2} m, CoT {} (+{} / −{}), gait symmetry {}, step events {:.1}",
             r.episodes,
+            protocol.name(),
             r.speed,
             r.survival,
             r.tracking_error,

@@ -23,7 +23,7 @@ use serde_json::json;
 
 use crate::error::{Result, ServerError};
 use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store};
-use crate::{Tokens, openapi, tables, web};
+use crate::{Tokens, figures, openapi, tables, web};
 
 /// What every handler shares.
 pub struct AppState {
@@ -49,6 +49,8 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/studies/{id}", get(get_study))
         .route("/api/studies/{id}/tables", get(list_tables))
         .route("/api/studies/{id}/tables/{name}", get(get_table))
+        .route("/api/studies/{id}/figures", get(list_figures))
+        .route("/api/studies/{id}/figures/{file}", get(get_figure))
         .route("/api/runs", get(list_runs))
         .route("/api/runs/{id}", get(get_run))
         .route("/api/runs/{id}/cancel", post(cancel_run))
@@ -375,15 +377,21 @@ async fn get_table(
     } else {
         s.store.study_episodes(id).await?
     };
+    let tilts = tilts(&s.store, id).await?;
     let inputs = tables::Inputs {
         episodes: &episodes,
         curves: &curves,
+        tilts: &tilts,
     };
     let table = tables::build(&name, &detail.info.name, &detail.condition_labels, &inputs)
         .ok_or_else(|| ServerError::not_found("table", &name))?;
-    let (body, kind) = match q.format.as_deref().unwrap_or("json") {
-        "csv" => (table.to_csv(), "text/csv; charset=utf-8"),
-        "latex" | "tex" => (table.to_latex(), "application/x-latex; charset=utf-8"),
+    let (body, kind, ext) = match q.format.as_deref().unwrap_or("json") {
+        "csv" => (table.to_csv(), "text/csv; charset=utf-8", "csv"),
+        "latex" | "tex" => (
+            table.to_latex(),
+            "application/x-latex; charset=utf-8",
+            "tex",
+        ),
         "json" => {
             return Ok(axum::Json(table).into_response());
         }
@@ -394,9 +402,110 @@ async fn get_table(
             ));
         }
     };
+    Ok(download(body, kind, &format!("{}.{ext}", table.name)))
+}
+
+/// A body the browser saves as `filename` (ASCII-safe characters only).
+fn download(body: String, kind: &'static str, filename: &str) -> Response {
+    let safe: String = filename
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
     let mut resp = body.into_response();
     resp.headers_mut()
         .insert(header::CONTENT_TYPE, HeaderValue::from_static(kind));
+    if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{safe}\"")) {
+        resp.headers_mut().insert(header::CONTENT_DISPOSITION, v);
+    }
+    resp
+}
+
+/// θ_init per condition of study `id` [deg], 0 without the tilted-gravity field.
+async fn tilts(store: &Store, id: i64) -> Result<std::collections::BTreeMap<String, f64>> {
+    Ok(store
+        .study_definition(id)
+        .await?
+        .conditions
+        .iter()
+        .map(|(cid, c)| (cid.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
+        .collect())
+}
+
+async fn list_figures(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("study", &id)?;
+    s.store.study(id).await?;
+    let list: Vec<_> = figures::FIGURES
+        .iter()
+        .map(|(name, what)| {
+            json!({
+                "name": name,
+                "description": what,
+                "svg": format!("/api/studies/{id}/figures/{name}.svg"),
+            })
+        })
+        .collect();
+    Ok(axum::Json(list).into_response())
+}
+
+#[derive(Deserialize)]
+struct FigureQuery {
+    download: Option<String>,
+}
+
+async fn get_figure(
+    State(s): Shared,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    Path((id, file)): Path<(String, String)>,
+    Query(q): Query<FigureQuery>,
+) -> Result<Response> {
+    require_read(&s, peer, &headers)?;
+    let id = parse_id("study", &id)?;
+    let name = file.strip_suffix(".svg").unwrap_or(&file);
+    if !figures::FIGURES.iter().any(|(n, _)| *n == name) {
+        return Err(ServerError::not_found("figure", name));
+    }
+    let detail = s.store.study(id).await?;
+    let tilts = tilts(&s.store, id).await?;
+    let curves = if figures::needs_curves(name) {
+        s.store.study_step_curves(id).await?
+    } else {
+        Vec::new()
+    };
+    let episodes = if figures::needs_curves(name) {
+        Vec::new()
+    } else {
+        s.store.study_episodes(id).await?
+    };
+    let inputs = tables::Inputs {
+        episodes: &episodes,
+        curves: &curves,
+        tilts: &tilts,
+    };
+    let svg = figures::render(name, &detail.condition_labels, &tilts, &inputs)
+        .ok_or_else(|| ServerError::not_found("figure", name))?
+        .map_err(ServerError::Figure)?;
+    if q.download.is_some() {
+        let file = format!("{}_{name}.svg", detail.info.name);
+        return Ok(download(svg, "image/svg+xml", &file));
+    }
+    let mut resp = svg.into_response();
+    resp.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("image/svg+xml"),
+    );
     Ok(resp)
 }
 

@@ -44,6 +44,9 @@ pub enum ServerError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A figure could not be drawn.
+    #[error("figure: {0}")]
+    Figure(String),
 }
 
 impl ServerError {
@@ -77,9 +80,10 @@ impl ServerError {
             ServerError::NotFound { .. } => StatusCode::NOT_FOUND,
             ServerError::Conflict(_) => StatusCode::CONFLICT,
             ServerError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
-            ServerError::Db(_) | ServerError::Migrate(_) | ServerError::Io { .. } => {
-                StatusCode::INTERNAL_SERVER_ERROR
-            }
+            ServerError::Db(_)
+            | ServerError::Migrate(_)
+            | ServerError::Io { .. }
+            | ServerError::Figure(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
 }

@@ -12,6 +12,7 @@
 
 pub mod api;
 pub mod error;
+pub mod figures;
 pub mod openapi;
 pub mod store;
 pub mod tables;

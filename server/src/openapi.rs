@@ -82,6 +82,18 @@ pub const ROUTES: &[Route] = &[
     ),
     r(
         "get",
+        "/api/studies/{id}/figures",
+        "The figures a study offers, with their SVG addresses",
+        Access::Read,
+    ),
+    r(
+        "get",
+        "/api/studies/{id}/figures/{file}",
+        "A figure, `NAME.svg`, drawn from the stored records (?download=1 to save it)",
+        Access::Read,
+    ),
+    r(
+        "get",
         "/api/runs",
         "Runs (filter with ?study=ID and ?status=S)",
         Access::Read,

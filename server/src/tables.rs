@@ -13,10 +13,14 @@ use analysis::speed;
 use analysis::ttest::{self, Alternative};
 use serde_json::Value;
 
+use crate::figures;
 use crate::store::StudyEpisode;
+use locomotion::stride::PhaseMetrics;
 
 /// The fixed-speed evaluation protocol's name in episode rows.
 pub const FIXED_SPEED: &str = "fixed_speed";
+/// The forward-only phase protocol (Sec. IV-D), as the worker names it.
+pub const FORWARD_PHASE: &str = "forward_phase";
 
 /// Bin width of speed-matched comparisons [m/s].
 pub const SPEED_BIN: f64 = 0.1;
@@ -28,6 +32,8 @@ pub struct Inputs<'a> {
     pub episodes: &'a [StudyEpisode],
     /// Step statistics of succeeded runs.
     pub curves: &'a [(String, u64, u64, Curve)],
+    /// θ_init per condition [deg], 0 without the tilted-gravity field.
+    pub tilts: &'a BTreeMap<String, f64>,
 }
 
 /// Whether table `name` reads the training curves.
@@ -36,7 +42,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 5] = [
+pub const TABLES: [(&str, &str); 10] = [
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
@@ -58,6 +64,33 @@ pub const TABLES: [(&str, &str); 5] = [
         "When sustained stepping emerges: first update at which each smoothed criterion is \
          exceeded (fraction of episodes with ≥ 5 step events > 0.99; mean step events > 25, \
          > 50), mean ± s.d. over the seeds that reached it",
+    ),
+    (
+        "tilt_sweep",
+        "Work per metre by initial tilt (Table tilt_sweep): W⁺/d and (W⁺ + W⁻)/d over the \
+         fixed-speed episodes, the change against the 5° condition, survival, and seeds whose \
+         survival is below 0.5",
+    ),
+    (
+        "joint_phase",
+        "Phase-resolved sagittal joint-power metrics (Table appjoint2) of the forward-phase \
+         episodes: ankle peak and its phase, toe-off, push-off fraction and work, net knee and \
+         hip work, knee weight-acceptance work, the touchdown burst, stride period",
+    ),
+    (
+        "work_share",
+        "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups of \
+         the forward-phase episodes, speed-matched over 0.5–1.4 m/s (Fig. joint_work_share)",
+    ),
+    (
+        "omni_direction",
+        "CoT of the omnidirectional random-command episodes by commanded direction (Tables \
+         appf1 and appf2: forward, backward, lateral, walk_turn, all moving; spin and stand \
+         excluded), with each condition's reduction against the first and a paired t-test",
+    ),
+    (
+        "push_recovery",
+        "Survival under the training pushes at 1.0 m/s (mean ± s.d. across seeds)",
     ),
     (
         "emergence_vs_baseline",
@@ -317,7 +350,307 @@ pub fn build(
                 rows,
             })
         }
+        "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
+        "joint_phase" => Some(joint_phase(study, labels, inputs.episodes)),
+        "work_share" => Some(work_share(study, labels, inputs.episodes)),
+        "omni_direction" => Some(omni_direction(study, labels, inputs.episodes)),
+        "push_recovery" => Some(push_recovery(study, labels, inputs.episodes)),
         _ => None,
+    }
+}
+
+/// The omnidirectional random-command protocol, as the worker names it (App. F).
+pub const OMNI_RANDOM: &str = "omni_random";
+/// The push-recovery protocol, as the worker names it.
+pub const PUSH_RECOVERY: &str = "push_recovery";
+
+/// Tables appf1 and appf2: per direction bin and condition, each seed's
+/// mean CoT over its binned episodes, then mean ± s.d. across seeds; the
+/// reduction against the first condition, paired over seeds.
+fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    let all = "all_moving";
+    // (bin, condition) → seed → CoT values.
+    let mut cells: BTreeMap<(String, String), BTreeMap<u64, Vec<f64>>> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == OMNI_RANDOM) {
+        let r = &e.row.record;
+        let (Some(bin), Some(cot)) = (r.get("direction").and_then(Value::as_str), field(r, "cot"))
+        else {
+            continue;
+        };
+        for b in [bin, all] {
+            cells
+                .entry((b.to_string(), e.condition.clone()))
+                .or_default()
+                .entry(e.seed)
+                .or_default()
+                .push(cot);
+        }
+    }
+    let columns = vec![
+        Column::new("bin", "Bin", 0),
+        Column::new("condition", "Condition", 0),
+        Column::new("episodes_per_seed", "$n$", 0),
+        Column::mean_sd("cot", "CoT", 3),
+        Column::new("reduction_pct", "Reduction [\\%]", 1),
+        Column::new("p", "$p$", 4),
+    ];
+    let mut rows = Vec::new();
+    let seed_means = |bin: &str, cond: &str| -> BTreeMap<u64, f64> {
+        cells
+            .get(&(bin.to_string(), cond.to_string()))
+            .map(|s| {
+                s.iter()
+                    .filter_map(|(k, v)| mean(v).map(|m| (*k, m)))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    for bin in locomotion::command::DIRECTION_BINS
+        .iter()
+        .copied()
+        .chain([all])
+    {
+        let base = labels
+            .first()
+            .map(|(id, _)| seed_means(bin, id))
+            .unwrap_or_default();
+        for (i, (id, label)) in labels.iter().enumerate() {
+            let Some(per_seed) = cells.get(&(bin.to_string(), id.clone())) else {
+                continue;
+            };
+            let n = per_seed.values().map(Vec::len).sum::<usize>() / per_seed.len().max(1);
+            let means = seed_means(bin, id);
+            let values: Vec<f64> = means.values().copied().collect();
+            let (reduction, p) = if i == 0 {
+                (None, None)
+            } else {
+                let pairs: Vec<(f64, f64)> = means
+                    .iter()
+                    .filter_map(|(seed, v)| base.get(seed).map(|b| (*v, *b)))
+                    .collect();
+                let (c, b): (Vec<f64>, Vec<f64>) = pairs.into_iter().unzip();
+                let red = match (mean(&b), mean(&c)) {
+                    (Some(b), Some(c)) => percent_change(b, c).ok().map(|x| -x),
+                    _ => None,
+                };
+                (
+                    red,
+                    ttest::paired(&c, &b, Alternative::Less, 0.95)
+                        .ok()
+                        .map(|t| t.p),
+                )
+            };
+            rows.push(vec![
+                Cell::Text(bin.to_string()),
+                Cell::Text(label.clone()),
+                Cell::Count(n as i64),
+                ms(&values),
+                number(reduction),
+                number(p),
+            ]);
+        }
+    }
+    Table {
+        name: format!("{study}_omni_direction"),
+        caption: format!(
+            "{study}: CoT by commanded direction of the random-command episodes (mean ± s.d. \
+             across seeds; n = mean episodes per seed in the bin; spin and stand commands, \
+             |v*| < 0.3 m/s, excluded; walk_turn: |ω*| ≥ 0.3 rad/s; forward and backward within \
+             30° of the x axis); reduction against the first condition, one-sided paired t-test \
+             over seeds"
+        ),
+        columns,
+        rows,
+    }
+}
+
+/// Push-recovery survival per condition.
+fn push_recovery(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    let mut per: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == PUSH_RECOVERY) {
+        let alive = match e.row.record.get("terminated").and_then(Value::as_bool) {
+            Some(false) => 1.0,
+            _ => 0.0,
+        };
+        per.entry((e.condition.clone(), e.seed))
+            .or_default()
+            .push(alive);
+    }
+    let rows = labels
+        .iter()
+        .filter_map(|(id, label)| {
+            let v: Vec<f64> = per
+                .iter()
+                .filter(|((c, _), _)| c == id)
+                .filter_map(|(_, xs)| mean(xs))
+                .collect();
+            (!v.is_empty()).then(|| {
+                vec![
+                    Cell::Text(label.clone()),
+                    Cell::Count(v.len() as i64),
+                    ms(&v),
+                ]
+            })
+        })
+        .collect();
+    Table {
+        name: format!("{study}_push_recovery"),
+        caption: format!(
+            "{study}: survival under base-velocity pushes (Δv ~ U(±0.5) m/s every 5 s) at a \
+             commanded 1.0 m/s, nominal dynamics otherwise (mean ± s.d. across seeds)"
+        ),
+        columns: vec![
+            Column::new("condition", "Condition", 0),
+            Column::new("seeds", "Seeds", 0),
+            Column::mean_sd("survival", "Survival", 3),
+        ],
+        rows,
+    }
+}
+
+/// Table tilt_sweep.
+fn tilt_sweep(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table {
+    let points = figures::tilt_sweep_data(labels, inputs.tilts, inputs.episodes);
+    // The paper's reference row is θ_init = 5° (its default, tab:impl_pdw).
+    let reference = points.iter().find(|p| (p.theta_deg - 5.0).abs() < 1e-9);
+    let columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::new("theta_init", "$\\theta_{\\mathrm{init}}$ [deg]", 1),
+        Column::new("seeds", "Seeds", 0),
+        Column::mean_sd("work_pos_per_m", "$W^{+}/d$ [J/m]", 1),
+        Column::mean_sd("work_per_m", "$(W^{+}{+}W^{-})/d$ [J/m]", 1),
+        Column::new("vs_5deg_pct", "vs.\\ $5^{\\circ}$ [\\%]", 1),
+        Column::new("survival", "Surv.", 3),
+        Column::new("failed_seeds", "Failed seeds", 0),
+    ];
+    let rows = points
+        .iter()
+        .map(|p| {
+            let vs = reference
+                .filter(|r| r.label != p.label)
+                .and_then(|r| percent_change(r.work_per_m.mean, p.work_per_m.mean).ok());
+            vec![
+                Cell::Text(p.label.clone()),
+                Cell::Number(p.theta_deg),
+                Cell::Count(p.seeds as i64),
+                Cell::MeanSd(p.work_pos_per_m),
+                Cell::MeanSd(p.work_per_m),
+                number(vs),
+                Cell::Number(p.survival.mean),
+                Cell::Text(format!("{}/{}", p.failed, p.seeds)),
+            ]
+        })
+        .collect();
+    Table {
+        name: format!("{study}_tilt_sweep"),
+        caption: format!(
+            "{study}: work per metre by initial tilt over the fixed-speed episodes of at least \
+             0.5 m (mean ± s.d. across seeds; change of (W⁺ + W⁻)/d against the 5° condition; a \
+             seed has failed when under {} of its episodes survive)",
+            figures::FAILED_SURVIVAL
+        ),
+        columns,
+        rows,
+    }
+}
+
+/// Table appjoint2, one row per condition.
+fn joint_phase(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    type Get = fn(&PhaseMetrics) -> f64;
+    let metrics: [(&str, &str, usize, Get); 11] = [
+        ("ankle_peak", "Ankle peak [W/kg]", 2, |m| m.ankle_peak),
+        ("ankle_peak_phase", "Peak phase [\\%]", 0, |m| {
+            m.ankle_peak_phase
+        }),
+        ("toe_off", "Toe-off [\\%]", 1, |m| m.toe_off),
+        ("push_off_fraction", "Push-off frac.\\ [\\%]", 0, |m| {
+            m.push_off_fraction
+        }),
+        ("ankle_push_off", "$W^{+}_{\\mathrm{ank,PO}}$", 4, |m| {
+            m.ankle_push_off
+        }),
+        ("knee_net", "$W_{\\mathrm{knee}}$", 3, |m| m.knee_net),
+        ("hip_net", "$W_{\\mathrm{hip}}$", 3, |m| m.hip_net),
+        (
+            "knee_weight_acceptance",
+            "$W_{\\mathrm{knee,WA}}$",
+            4,
+            |m| m.knee_weight_acceptance,
+        ),
+        ("td_burst_peak", "TD-burst peak [W/kg]", 2, |m| {
+            m.td_burst_peak
+        }),
+        ("td_burst_phase", "TD-burst phase [\\%]", 1, |m| {
+            m.td_burst_phase
+        }),
+        ("stride_period", "Stride period [s]", 3, |m| m.stride_period),
+    ];
+    let mut columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::new("seeds", "Seeds", 0),
+    ];
+    columns.extend(metrics.iter().map(|(k, h, d, _)| Column::mean_sd(k, h, *d)));
+    let rows = figures::phase_metrics_by_seed(labels, episodes)
+        .into_iter()
+        .map(|(label, per_seed)| {
+            let mut row = vec![Cell::Text(label), Cell::Count(per_seed.len() as i64)];
+            row.extend(metrics.iter().map(|(_, _, _, get)| {
+                let xs: Vec<f64> = per_seed.iter().map(get).collect();
+                ms(&xs)
+            }));
+            row
+        })
+        .collect();
+    let bins = figures::common_bins(&figures::pooled_phase_bins(episodes));
+    let range = match (bins.first(), bins.last()) {
+        (Some(a), Some(b)) => format!(
+            "{:.1}–{:.1} m/s",
+            locomotion::stride::SPEED_RANGE[0] + locomotion::stride::BIN_WIDTH * *a as f64,
+            locomotion::stride::SPEED_RANGE[0] + locomotion::stride::BIN_WIDTH * (*b + 1) as f64
+        ),
+        _ => "no speed bin common to every run".into(),
+    };
+    Table {
+        name: format!("{study}_joint_phase"),
+        caption: format!(
+            "{study}: phase-resolved sagittal joint-power metrics (mean ± s.d. across seeds) of \
+             the forward-phase episodes, strides pooled over both legs and speed-matched over \
+             {range}. Work terms are signed, in J/kg per stride: push-off = positive ankle work \
+             in the final 30 % of stance, WA = knee work in the first 15 % of stance, knee and \
+             hip = net work over the stride; the TD burst is the knee absorption peak within \
+             ±20 % of touchdown"
+        ),
+        columns,
+        rows,
+    }
+}
+
+/// Fig. joint_work_share as a table.
+fn work_share(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    let columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::mean_sd("ankle_pitch_pct", "Ankle pitch [\\%]", 1),
+        Column::mean_sd("knee_pct", "Knee [\\%]", 1),
+        Column::mean_sd("hip_pitch_pct", "Hip pitch [\\%]", 1),
+    ];
+    let rows = figures::work_share_data(labels, episodes)
+        .into_iter()
+        .map(|r| {
+            let mut row = vec![Cell::Text(r.label)];
+            row.extend(r.shares.iter().map(|m| Cell::MeanSd(*m)));
+            row
+        })
+        .collect();
+    Table {
+        name: format!("{study}_work_share"),
+        caption: format!(
+            "{study}: shares of positive work within the sagittal ankle-pitch, knee and hip-pitch \
+             groups (left + right) of the forward-phase episodes, speed-matched in 0.1 m/s bins \
+             over 0.5–1.4 m/s per seed (mean ± s.d. across seeds); the human row gives the \
+             normalised midpoints of the walking ranges of Farris and Sawicki (2012)"
+        ),
+        columns,
+        rows,
     }
 }
 
@@ -493,6 +826,7 @@ mod tests {
             &Inputs {
                 episodes: &eps,
                 curves: &[],
+                tilts: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -525,6 +859,7 @@ mod tests {
             &Inputs {
                 episodes: &eps,
                 curves: &[],
+                tilts: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -545,7 +880,8 @@ mod tests {
                 &labels(),
                 &Inputs {
                     episodes: &eps,
-                    curves: &[]
+                    curves: &[],
+                    tilts: &BTreeMap::new(),
                 }
             )
             .is_none()
@@ -574,6 +910,7 @@ mod tests {
         let inputs = Inputs {
             episodes: &[],
             curves: &curves,
+            tilts: &BTreeMap::new(),
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -617,6 +954,7 @@ mod tests {
         let inputs = Inputs {
             episodes: &eps,
             curves: &[],
+            tilts: &BTreeMap::new(),
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -627,5 +965,189 @@ mod tests {
         assert!((cot(&t.rows[0]) - 0.61).abs() < 1e-12, "{:?}", t.rows[0]);
         assert!((cot(&t.rows[1]) - 0.50).abs() < 1e-12, "{:?}", t.rows[1]);
         assert_eq!(t.rows[0][4], Cell::Count(1));
+    }
+
+    fn record(condition: &str, seed: u64, protocol: &str, record: Value) -> StudyEpisode {
+        StudyEpisode {
+            condition: condition.into(),
+            seed,
+            row: EpisodeRow {
+                protocol: protocol.into(),
+                speed: 1.0,
+                episode: 0,
+                record,
+            },
+        }
+    }
+
+    #[test]
+    fn tilt_sweep_compares_work_per_metre_with_the_5_degree_condition() {
+        let w = |wp: f64, w: f64, fell: bool| json!({"work_pos_per_m": wp, "work_per_m": w, "terminated": fell});
+        let eps = vec![
+            record("flat", 1, FIXED_SPEED, w(110.0, 150.0, false)),
+            record("flat", 2, FIXED_SPEED, w(110.0, 160.0, false)),
+            record("pdw", 1, FIXED_SPEED, w(100.0, 140.0, false)),
+            // Seed 2 of the 5° condition falls in every episode: failed.
+            record("pdw", 2, FIXED_SPEED, w(100.0, 140.0, true)),
+        ];
+        let tilts = BTreeMap::from([("flat".to_string(), 0.0), ("pdw".to_string(), 5.0)]);
+        let t = build(
+            "tilt_sweep",
+            "sweep",
+            &labels(),
+            &Inputs {
+                episodes: &eps,
+                curves: &[],
+                tilts: &tilts,
+            },
+        )
+        .unwrap();
+        assert_eq!(t.rows.len(), 2);
+        // (155 − 140) / 140 = +10.71 %.
+        let Cell::Number(vs) = t.rows[0][5] else {
+            panic!("{:?}", t.rows[0])
+        };
+        assert!((vs - 100.0 * 15.0 / 140.0).abs() < 1e-9, "{vs}");
+        assert_eq!(t.rows[1][5], Cell::Missing);
+        assert_eq!(t.rows[1][7], Cell::Text("1/2".into()));
+        assert!(
+            t.to_csv()
+                .starts_with("condition,theta_init,seeds,work_pos_per_m_mean")
+        );
+    }
+
+    #[test]
+    fn joint_phase_and_work_share_tables_have_a_row_per_condition() {
+        use locomotion::stride::{BIN_WIDTH, PHASE_POINTS, PhaseBins, SPEED_RANGE, Stride};
+        let rec = |ankle_peak: f64| {
+            let mut ankle = vec![0.0; PHASE_POINTS];
+            ankle[60] = ankle_peak;
+            let mut bins = PhaseBins::default();
+            bins.add(&Stride {
+                duration: 0.4,
+                toe_off: 0.65,
+                mean_speed: SPEED_RANGE[0] + 3.5 * BIN_WIDTH,
+                power: [ankle, vec![-0.5; PHASE_POINTS], vec![1.0; PHASE_POINTS]],
+            });
+            json!({"phase": bins, "mean_speed": 0.85, "group_work_shares": [10.0, 30.0, 60.0]})
+        };
+        // Each run walks at 0.8 and 1.2 m/s, so the shares have a common
+        // speed range; its strides all fall in the 0.8–0.9 m/s bin.
+        let mut eps = Vec::new();
+        for (c, seed, peak) in [
+            ("flat", 1, 0.2),
+            ("flat", 2, 0.4),
+            ("pdw", 1, 0.6),
+            ("pdw", 2, 0.6),
+        ] {
+            for v in [0.8, 1.2] {
+                let mut r = rec(peak);
+                r["mean_speed"] = json!(v);
+                eps.push(record(c, seed, FORWARD_PHASE, r));
+            }
+        }
+        let inputs = Inputs {
+            episodes: &eps,
+            curves: &[],
+            tilts: &BTreeMap::new(),
+        };
+        let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
+        assert_eq!(t.rows.len(), 2);
+        let Cell::MeanSd(peak) = t.rows[0][2] else {
+            panic!("{:?}", t.rows[0])
+        };
+        assert!((peak.mean - 0.3).abs() < 1e-12 && (peak.sd - 0.02f64.sqrt()).abs() < 1e-12);
+        let Cell::MeanSd(phase) = t.rows[1][3] else {
+            panic!()
+        };
+        assert_eq!((phase.mean, phase.sd), (60.0, 0.0));
+        // Net hip work: 1 W/kg over a 0.4 s stride.
+        let Cell::MeanSd(hip) = t.rows[0][8] else {
+            panic!()
+        };
+        assert!((hip.mean - 0.4).abs() < 1e-12);
+        assert!(t.caption.contains("0.8–0.9 m/s"), "{}", t.caption);
+        let w = build("work_share", "omni", &labels(), &inputs).unwrap();
+        assert_eq!(w.rows.len(), 3, "two conditions and the human reference");
+        let Cell::MeanSd(knee) = w.rows[1][2] else {
+            panic!()
+        };
+        assert!((knee.mean - 30.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn omni_direction_bins_cot_by_commanded_direction_and_pools_all_moving() {
+        let rec = |dir: Option<&str>, cot: f64| json!({"direction": dir, "cot": cot});
+        let mut eps = Vec::new();
+        for (c, seed, scale) in [
+            ("flat", 1, 1.0),
+            ("flat", 2, 1.1),
+            ("pdw", 1, 0.9),
+            ("pdw", 2, 0.99),
+        ] {
+            eps.push(record(
+                c,
+                seed,
+                OMNI_RANDOM,
+                rec(Some("forward"), 0.5 * scale),
+            ));
+            eps.push(record(
+                c,
+                seed,
+                OMNI_RANDOM,
+                rec(Some("forward"), 0.7 * scale),
+            ));
+            eps.push(record(
+                c,
+                seed,
+                OMNI_RANDOM,
+                rec(Some("lateral"), 0.8 * scale),
+            ));
+            // Spin/stand (no bin) and other protocols stay out.
+            eps.push(record(c, seed, OMNI_RANDOM, rec(None, 9.0)));
+            eps.push(record(c, seed, FIXED_SPEED, rec(Some("forward"), 9.0)));
+        }
+        let t = build(
+            "omni_direction",
+            "omni",
+            &labels(),
+            &Inputs {
+                episodes: &eps,
+                curves: &[],
+                tilts: &BTreeMap::new(),
+            },
+        )
+        .unwrap();
+        let bins: Vec<String> = t
+            .rows
+            .iter()
+            .map(|r| match &r[0] {
+                Cell::Text(b) => b.clone(),
+                _ => String::new(),
+            })
+            .collect();
+        assert_eq!(
+            bins,
+            [
+                "forward",
+                "forward",
+                "lateral",
+                "lateral",
+                "all_moving",
+                "all_moving"
+            ]
+        );
+        // Forward, flat: seeds 0.6 and 0.66; pdw is 10 % lower in both seeds.
+        assert_eq!(t.rows[0][2], Cell::Count(2));
+        let Cell::MeanSd(c) = t.rows[0][3] else {
+            panic!()
+        };
+        assert!((c.mean - 0.63).abs() < 1e-12);
+        let Cell::Number(red) = t.rows[1][4] else {
+            panic!("{:?}", t.rows[1])
+        };
+        assert!((red - 10.0).abs() < 1e-9, "{red}");
+        // All moving pools the three binned episodes of each seed.
+        assert_eq!(t.rows[4][2], Cell::Count(3));
     }
 }

@@ -20,16 +20,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use locomotion::EpisodeSummary;
-use locomotion::run::{self, Checkpointed, RunDir, RunSpec, UpdateLog};
+use locomotion::run::{self, Checkpointed, Protocol, RunDir, RunSpec, UpdateLog};
 use locomotion::spec::CommandSet;
 use protocol::{Claim, EpisodeRow};
 use serde_json::Value;
 
 pub use client::Client;
 pub use error::{Result, WorkerError};
-
-/// The fixed-speed evaluation protocol's name in episode rows (Sec. V-A).
-pub const FIXED_SPEED: &str = "fixed_speed";
 
 /// How a worker runs.
 #[derive(Clone, Debug)]
@@ -306,26 +303,37 @@ fn train_and_evaluate(
         return Ok(Attempt::Stopped);
     }
     let sagittal = spec.condition.commands == CommandSet::Forward;
-    for &speed in &spec.scale.eval_speeds {
+    let mut protocols: Vec<(Protocol, usize)> = spec
+        .scale
+        .eval_speeds
+        .iter()
+        .map(|v| (Protocol::FixedSpeed(*v), spec.scale.eval_episodes))
+        .collect();
+    if spec.scale.phase_episodes > 0 {
+        protocols.push((Protocol::ForwardPhase, spec.scale.phase_episodes));
+    }
+    if spec.condition.commands == CommandSet::Omni && spec.scale.omni_episodes > 0 {
+        protocols.push((Protocol::OmniRandom, spec.scale.omni_episodes));
+    }
+    if spec.scale.push_episodes > 0 {
+        protocols.push((
+            Protocol::PushRecovery(run::PUSH_SPEED),
+            spec.scale.push_episodes,
+        ));
+    }
+    for (protocol, episodes) in protocols {
         if should_stop() {
             // The checkpoint is final; the next attempt only re-evaluates.
             return Ok(Attempt::Stopped);
         }
-        let report = run::evaluate(
-            dir,
-            speed,
-            spec.scale.eval_episodes,
-            config.threads,
-            spec.seed,
-            None,
-        )?;
+        let report = run::evaluate(dir, protocol, episodes, config.threads, spec.seed, None)?;
         let rows: Vec<EpisodeRow> = report
             .records
             .iter()
             .enumerate()
             .map(|(i, e)| EpisodeRow {
-                protocol: FIXED_SPEED.into(),
-                speed,
+                protocol: protocol.name().into(),
+                speed: protocol.speed(),
                 episode: i as i64,
                 record: episode_record(e, sagittal),
             })
@@ -334,7 +342,9 @@ fn train_and_evaluate(
             client.episodes(run_id, lease, chunk.to_vec())?;
         }
         tracing::info!(
-            "run {run_id}: {speed} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",
+            "run {run_id}: {} {} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",
+            protocol.name(),
+            protocol.speed(),
             report.survival,
             report.tracking_error,
             report.cot
@@ -354,6 +364,23 @@ pub fn episode_record(e: &EpisodeSummary, sagittal: bool) -> Value {
         obj.insert("cot_pos".into(), num(split.map(|s| s.0)));
         obj.insert("cot_neg".into(), num(split.map(|s| s.1)));
         obj.insert("gait_symmetry".into(), num(e.gait_symmetry()));
+        // The commanded direction's bin (App. F), null for spin and stand.
+        obj.insert(
+            "direction".into(),
+            locomotion::command::direction_bin(e.command)
+                .map(Value::from)
+                .unwrap_or(Value::Null),
+        );
+        obj.insert(
+            "group_work_shares".into(),
+            e.group_work_shares()
+                .map(|s| Value::from(s.to_vec()))
+                .unwrap_or(Value::Null),
+        );
+        // W⁺/d and (W⁺ + W⁻)/d [J/m] (Table tilt_sweep), over the same ≥ 0.5 m as CoT.
+        let per_m = |w: f64| (e.distance >= 0.5).then(|| w / e.distance);
+        obj.insert("work_pos_per_m".into(), num(per_m(e.work_pos)));
+        obj.insert("work_per_m".into(), num(per_m(e.work_pos + e.work_neg)));
         obj.insert(
             "tracking_error".into(),
             Value::from(if sagittal {

@@ -1,0 +1,145 @@
+// Browser tests of the dashboard: Debian's chromium driven by playwright-core
+// against a real `pdwlab serve`. Run by pdwlab/tests/browser.rs in two phases:
+//
+//   node dashboard.mjs progress URL STUDY WORKER_TOKEN
+//     The study page lists every run as queued; a run claimed and advanced
+//     through the worker API shows its progress without a page reload.
+//   node dashboard.mjs results URL STUDY EXPORT_DIR SHOT_DIR
+//     Once every run has succeeded: the grid shows them so, each results
+//     figure is an <svg> with its series, every table is rendered, and each
+//     CSV and LaTeX download equals `pdwlab export` (EXPORT_DIR/NAME.FORMAT).
+//     Screenshots of each page go to SHOT_DIR.
+//
+// Prints one line per check; exits 1 on the first failure.
+
+import { chromium } from "playwright-core";
+import { readFileSync } from "node:fs";
+import { join } from "node:path";
+
+const [phase, base, study, arg3, arg4] = process.argv.slice(2);
+
+function check(cond, what) {
+  if (!cond) {
+    console.error(`FAIL: ${what}`);
+    process.exit(1);
+  }
+  console.log(`ok: ${what}`);
+}
+
+async function json(path, opts) {
+  const r = await fetch(base + path, opts);
+  const body = await r.json();
+  if (!r.ok) throw new Error(`${path}: ${r.status} ${JSON.stringify(body)}`);
+  return body;
+}
+
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+  // The machine's network is closed: no background connections.
+  args: [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+  ],
+});
+
+try {
+  const context = await browser.newContext({ acceptDownloads: true, viewport: { width: 1400, height: 1000 } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(String(e)));
+
+  if (phase === "progress") {
+    const workerToken = arg3;
+    const runs = await json(`/api/runs?study=${study}`);
+    await page.goto(`${base}/#/study/${study}`);
+    await page.waitForSelector("td.run");
+    const statuses = await page.$$eval("td.run", (tds) => tds.map((t) => t.dataset.status));
+    check(statuses.length === runs.length, `the grid shows all ${runs.length} runs (${statuses.length})`);
+    check(statuses.every((s) => s === "queued"), `every run is queued: ${statuses.join(",")}`);
+    // A marker that a reload would wipe.
+    await page.evaluate(() => (window.__notReloaded = true));
+    const auth = { Authorization: `Bearer ${workerToken}`, "Content-Type": "application/json" };
+    const claim = await json("/api/worker/claim", { method: "POST", headers: auth, body: JSON.stringify({ worker: "browser-test" }) });
+    const cell = `td.run[data-run="${claim.run}"]`;
+    await page.waitForSelector(`${cell}[data-status="running"]`, { timeout: 10000 });
+    check(true, `run ${claim.run} shows as running once claimed`);
+    for (const update of [1, 2]) {
+      await json(`/api/worker/runs/${claim.run}/curve`, {
+        method: "POST",
+        headers: auth,
+        body: JSON.stringify({ lease: claim.lease, rows: [{ update, env_steps: 32 * update, elapsed_s: update }] }),
+      });
+      await page.waitForFunction(
+        ([sel, u]) => document.querySelector(sel)?.textContent.includes(`update ${u} of`),
+        [cell, update],
+        { timeout: 10000 },
+      );
+      check(true, `run ${claim.run} shows update ${update} without a reload`);
+    }
+    check(await page.evaluate(() => window.__notReloaded === true), "the page was never reloaded");
+    // Hand the run back to the real workers.
+    await json(`/api/worker/runs/${claim.run}/release`, { method: "POST", headers: auth, body: JSON.stringify({ lease: claim.lease }) });
+  } else if (phase === "results") {
+    const [exportDir, shotDir] = [arg3, arg4];
+    await page.goto(`${base}/#/`);
+    await page.waitForSelector("#studies tbody tr");
+    await page.screenshot({ path: join(shotDir, "studies.png"), fullPage: true });
+    const runs = await json(`/api/runs?study=${study}`);
+    const labels = (await json(`/api/studies/${study}`)).condition_labels.map((l) => l[1]);
+    await page.goto(`${base}/#/study/${study}`);
+    await page.waitForSelector("#results figure[data-figure] svg", { timeout: 20000 });
+    const statuses = await page.$$eval("td.run", (tds) => tds.map((t) => t.dataset.status));
+    check(statuses.length === runs.length && statuses.every((s) => s === "succeeded"), `all ${runs.length} runs succeeded on the grid`);
+    // Each figure: an <svg> naming its series.
+    const expected = {
+      cot_decomp: labels,
+      gait_emergence: labels,
+      tilt_sweep: ["W⁺/d", "(W⁺ + W⁻)/d", ...labels],
+      joint_power_phase: ["Ankle pitch", "Knee", "Hip pitch", ...labels],
+      joint_work_share: ["Ankle pitch", "Knee", "Hip pitch", "Human walking (reference)"],
+    };
+    const figures = await json(`/api/studies/${study}/figures`);
+    check(figures.length === Object.keys(expected).length, `${figures.length} figures offered`);
+    for (const f of figures) {
+      const texts = await page.$$eval(`figure[data-figure="${f.name}"] svg text`, (ts) => ts.map((t) => t.textContent));
+      const shapes = await page.$$eval(`figure[data-figure="${f.name}"] svg :is(rect, polygon, polyline, path, circle)`, (s) => s.length);
+      for (const want of expected[f.name]) {
+        check(texts.some((t) => t.includes(want)), `figure ${f.name} shows series "${want}"`);
+      }
+      check(shapes > 5, `figure ${f.name} draws its series (${shapes} shapes)`);
+      const [dl] = await Promise.all([page.waitForEvent("download"), page.click(`figure[data-figure="${f.name}"] figcaption a`)]);
+      const saved = readFileSync(await dl.path(), "utf8");
+      check(saved.startsWith("<svg") && dl.suggestedFilename().endsWith(`${f.name}.svg`), `figure ${f.name} downloads as ${dl.suggestedFilename()}`);
+    }
+    // Each table: rendered with one row per result, and downloads equal to `pdwlab export`.
+    const tables = await json(`/api/studies/${study}/tables`);
+    for (const t of tables) {
+      const data = await json(`/api/studies/${study}/tables/${t.name}`);
+      const rows = await page.$$eval(`section[data-table="${t.name}"] table tbody tr`, (trs) => trs.length);
+      check(rows === data.rows.length, `table ${t.name} renders its ${data.rows.length} rows`);
+      for (const [cls, ext] of [["csv", "csv"], ["latex", "latex"]]) {
+        const [dl] = await Promise.all([page.waitForEvent("download"), page.click(`section[data-table="${t.name}"] a.${cls}`)]);
+        const saved = readFileSync(await dl.path(), "utf8");
+        const printed = readFileSync(join(exportDir, `${t.name}.${ext}`), "utf8");
+        check(saved === printed, `table ${t.name}: the ${ext} download equals pdwlab export (${saved.length} bytes)`);
+      }
+    }
+    await page.screenshot({ path: join(shotDir, "study.png"), fullPage: true });
+    const run = runs[0].id;
+    await page.goto(`${base}/#/run/${run}`);
+    await page.waitForSelector("svg");
+    await page.screenshot({ path: join(shotDir, "run.png"), fullPage: true });
+    check(true, "screenshots taken");
+  } else {
+    check(false, `unknown phase ${phase}`);
+  }
+  check(errors.length === 0, `no script errors on the page ${errors.join("; ")}`);
+} finally {
+  await browser.close();
+}
