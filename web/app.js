@@ -192,9 +192,11 @@ async function results(study, runs, tables) {
   return node;
 }
 
-// A line plot of one logged quantity against the update index.
+// A line plot of one logged quantity against the update index; `key` is a
+// field of the update's row, or `terms.NAME` for one reward term.
 function plot(curve, key, label) {
-  const pts = curve.filter((r) => typeof r[key] === "number").map((r) => [r.update, r[key]]);
+  const get = (r) => (key.startsWith("terms.") ? (r.terms || {})[key.slice(6)] : r[key]);
+  const pts = curve.filter((r) => typeof get(r) === "number").map((r) => [r.update, get(r)]);
   const w = 320;
   const h = 120;
   const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
@@ -230,15 +232,22 @@ async function viewRun(root, id) {
     api(`/api/runs/${id}/curve`),
     api(`/api/runs/${id}/episodes`),
   ]);
-  const bySpeed = {};
-  for (const e of episodes) (bySpeed[e.speed] ||= []).push(e.record);
+  // One row per protocol and commanded speed.
+  const groups = new Map();
+  for (const e of episodes) {
+    const key = `${e.protocol}|${e.speed}`;
+    if (!groups.has(key)) groups.set(key, []);
+    groups.get(key).push(e.record);
+  }
   const mean = (xs) => (xs.length ? xs.reduce((a, b) => a + b, 0) / xs.length : null);
-  const evalRows = Object.entries(bySpeed).map(([speed, recs]) => {
+  const evalRows = [...groups.entries()].map(([key, recs]) => {
+    const [protocol, speed] = key.split("|");
     const pick = (k) => recs.map((r) => r[k]).filter((v) => typeof v === "number");
     return el(
       "tr",
       {},
-      el("td", {}, speed),
+      el("td", {}, protocol),
+      el("td", {}, Number(speed) ? speed : "drawn"),
       el("td", {}, recs.length),
       el("td", {}, num(mean(recs.map((r) => (r.terminated ? 0 : 1))), 2)),
       el("td", {}, num(mean(pick("tracking_error")))),
@@ -247,8 +256,10 @@ async function viewRun(root, id) {
       el("td", {}, num(mean(pick("cot_pos")))),
       el("td", {}, num(mean(pick("cot_neg")))),
       el("td", {}, num(mean(pick("gait_symmetry")), 2)),
+      el("td", {}, recs.filter((r) => r.phase && Object.keys(r.phase).length).length),
     );
   });
+  const terms = Object.keys((curve.find((r) => r.terms) || {}).terms || {});
   root.replaceChildren(
     el("h2", {}, `Run ${run.id}: ${run.condition}, seed ${run.seed} (${run.scale})`),
     el(
@@ -269,11 +280,13 @@ async function viewRun(root, id) {
       plot(curve, "step_events", "step events / episode"),
       plot(curve, "fraction_five_steps", "fraction ≥ 5 steps"),
     ),
+    el("h4", {}, "Reward terms (weighted, per step)"),
+    el("div", { class: "plots" }, ...terms.map((t) => plot(curve, `terms.${t}`, t))),
     el("h3", {}, "Evaluation"),
     el(
       "table",
       {},
-      el("thead", {}, el("tr", {}, ...["v* [m/s]", "Episodes", "Survival", "|v − v*|", "Speed", "CoT", "CoT+", "CoT−", "Symmetry"].map((h) => el("th", {}, h)))),
+      el("thead", {}, el("tr", {}, ...["Protocol", "v* [m/s]", "Episodes", "Survival", "|v − v*|", "Speed", "CoT", "CoT+", "CoT−", "Symmetry", "Episodes with strides"].map((h) => el("th", {}, h)))),
       el("tbody", {}, ...evalRows),
     ),
   );
