@@ -22,7 +22,7 @@ use serde::de::DeserializeOwned;
 use serde_json::json;
 
 use crate::error::{Result, ServerError};
-use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store};
+use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store, StudyEpisode};
 use crate::{Tokens, figures, openapi, tables, web};
 
 /// What every handler shares.
@@ -367,24 +367,14 @@ async fn get_table(
     if !tables::TABLES.iter().any(|(n, _)| *n == name) {
         return Err(ServerError::not_found("table", &name));
     }
-    let curves = if tables::needs_curves(&name) {
-        s.store.study_step_curves(id).await?
-    } else {
-        Vec::new()
-    };
-    let episodes = if tables::needs_curves(&name) {
-        Vec::new()
-    } else {
-        s.store.study_episodes(id).await?
-    };
-    let tilts = tilts(&s.store, id).await?;
-    let inputs = tables::Inputs {
-        episodes: &episodes,
-        curves: &curves,
-        tilts: &tilts,
-    };
-    let table = tables::build(&name, &detail.info.name, &detail.condition_labels, &inputs)
-        .ok_or_else(|| ServerError::not_found("table", &name))?;
+    let records = StudyRecords::load(&s.store, id, tables::needs_curves(&name)).await?;
+    let table = tables::build(
+        &name,
+        &detail.info.name,
+        &detail.condition_labels,
+        &records.inputs(),
+    )
+    .ok_or_else(|| ServerError::not_found("table", &name))?;
     let (body, kind, ext) = match q.format.as_deref().unwrap_or("json") {
         "csv" => (table.to_csv(), "text/csv; charset=utf-8", "csv"),
         "latex" | "tex" => (
@@ -426,15 +416,43 @@ fn download(body: String, kind: &'static str, filename: &str) -> Response {
     resp
 }
 
-/// θ_init per condition of study `id` [deg], 0 without the tilted-gravity field.
-async fn tilts(store: &Store, id: i64) -> Result<std::collections::BTreeMap<String, f64>> {
-    Ok(store
-        .study_definition(id)
-        .await?
-        .conditions
-        .iter()
-        .map(|(cid, c)| (cid.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
-        .collect())
+/// What a study's tables and figures are built from: its episodes, or its
+/// step curves for those that read them, and each condition's θ_init.
+struct StudyRecords {
+    episodes: Vec<StudyEpisode>,
+    curves: Vec<(String, u64, u64, analysis::emergence::Curve)>,
+    tilts: std::collections::BTreeMap<String, f64>,
+}
+
+impl StudyRecords {
+    async fn load(store: &Store, id: i64, curves: bool) -> Result<StudyRecords> {
+        let (episodes, curves) = if curves {
+            (Vec::new(), store.study_step_curves(id).await?)
+        } else {
+            (store.study_episodes(id).await?, Vec::new())
+        };
+        // θ_init [deg], 0 without the tilted-gravity field.
+        let tilts = store
+            .study_definition(id)
+            .await?
+            .conditions
+            .iter()
+            .map(|(cid, c)| (cid.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
+            .collect();
+        Ok(StudyRecords {
+            episodes,
+            curves,
+            tilts,
+        })
+    }
+
+    fn inputs(&self) -> tables::Inputs<'_> {
+        tables::Inputs {
+            episodes: &self.episodes,
+            curves: &self.curves,
+            tilts: &self.tilts,
+        }
+    }
 }
 
 async fn list_figures(
@@ -478,23 +496,8 @@ async fn get_figure(
         return Err(ServerError::not_found("figure", name));
     }
     let detail = s.store.study(id).await?;
-    let tilts = tilts(&s.store, id).await?;
-    let curves = if figures::needs_curves(name) {
-        s.store.study_step_curves(id).await?
-    } else {
-        Vec::new()
-    };
-    let episodes = if figures::needs_curves(name) {
-        Vec::new()
-    } else {
-        s.store.study_episodes(id).await?
-    };
-    let inputs = tables::Inputs {
-        episodes: &episodes,
-        curves: &curves,
-        tilts: &tilts,
-    };
-    let svg = figures::render(name, &detail.condition_labels, &tilts, &inputs)
+    let records = StudyRecords::load(&s.store, id, figures::needs_curves(name)).await?;
+    let svg = figures::render(name, &detail.condition_labels, &records.inputs())
         .ok_or_else(|| ServerError::not_found("figure", name))?
         .map_err(ServerError::Figure)?;
     if q.download.is_some() {

@@ -17,7 +17,7 @@ use plotters::prelude::*;
 use serde_json::Value;
 
 use crate::store::StudyEpisode;
-use crate::tables::{FIXED_SPEED, FORWARD_PHASE, Inputs};
+use crate::tables::{FIXED_SPEED, FORWARD_PHASE, Inputs, survived};
 
 /// Figures every study offers: (name, what it shows).
 pub const FIGURES: [(&str, &str); 5] = [
@@ -112,13 +112,12 @@ fn by_seed<'a>(
 pub fn render(
     name: &str,
     labels: &[(String, String)],
-    tilts: &BTreeMap<String, f64>,
     inputs: &Inputs,
 ) -> Option<Result<String, DrawError>> {
     Some(match name {
         "cot_decomp" => draw_cot_decomp(labels, &cot_decomp_data(labels, inputs.episodes)),
         "gait_emergence" => draw_emergence(labels, &emergence_data(labels, inputs.curves)),
-        "tilt_sweep" => draw_tilt_sweep(&tilt_sweep_data(labels, tilts, inputs.episodes)),
+        "tilt_sweep" => draw_tilt_sweep(&tilt_sweep_data(labels, inputs.tilts, inputs.episodes)),
         "joint_power_phase" => draw_joint_power(labels, &joint_power_data(labels, inputs.episodes)),
         "joint_work_share" => draw_work_share(&work_share_data(labels, inputs.episodes)),
         _ => return None,
@@ -293,13 +292,7 @@ pub fn tilt_sweep_data(
                 .filter_map(|r| field(r, "work_pos_per_m"))
                 .collect();
             let b: Vec<f64> = recs.iter().filter_map(|r| field(r, "work_per_m")).collect();
-            let alive: Vec<f64> = recs
-                .iter()
-                .map(|r| match r.get("terminated").and_then(Value::as_bool) {
-                    Some(false) => 1.0,
-                    _ => 0.0,
-                })
-                .collect();
+            let alive: Vec<f64> = recs.iter().map(|r| survived(r)).collect();
             if let (Some(a), Some(b), Some(v)) = (mean(&a), mean(&b), mean(&alive)) {
                 wp.push(a);
                 w.push(b);
@@ -1188,11 +1181,9 @@ mod tests {
             tilts: &BTreeMap::new(),
         };
         for (name, _) in FIGURES {
-            let svg = render(name, &labels(), &BTreeMap::new(), &none)
-                .unwrap()
-                .unwrap();
+            let svg = render(name, &labels(), &none).unwrap().unwrap();
             assert!(svg.starts_with("<svg"), "{name}");
         }
-        assert!(render("nope", &labels(), &BTreeMap::new(), &none).is_none());
+        assert!(render("nope", &labels(), &none).is_none());
     }
 }

@@ -115,6 +115,15 @@ fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
+/// 1 for an episode that lasted its whole length, 0 for one that fell (or
+/// a record without the flag).
+pub(crate) fn survived(r: &Value) -> f64 {
+    match r.get("terminated").and_then(Value::as_bool) {
+        Some(false) => 1.0,
+        _ => 0.0,
+    }
+}
+
 fn field(r: &Value, k: &str) -> Option<f64> {
     r.get(k).and_then(Value::as_f64).filter(|v| v.is_finite())
 }
@@ -133,14 +142,8 @@ fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
     for ((cond, speed, seed), recs) in by_seed {
         let g = out.entry((cond, speed)).or_default();
         let all = |k: &str| -> Vec<f64> { recs.iter().filter_map(|r| field(r, k)).collect() };
-        let survived: Vec<f64> = recs
-            .iter()
-            .map(|r| {
-                let fell = r.get("terminated").and_then(Value::as_bool).unwrap_or(true);
-                if fell { 0.0 } else { 1.0 }
-            })
-            .collect();
-        g.survival.extend(mean(&survived));
+        let alive: Vec<f64> = recs.iter().map(|r| survived(r)).collect();
+        g.survival.extend(mean(&alive));
         g.tracking.extend(mean(&all("tracking_error")));
         g.speed.extend(mean(&all("mean_speed")));
         if let Some(c) = mean(&all("cot")) {
@@ -468,13 +471,9 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
 fn push_recovery(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
     let mut per: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
     for e in episodes.iter().filter(|e| e.row.protocol == PUSH_RECOVERY) {
-        let alive = match e.row.record.get("terminated").and_then(Value::as_bool) {
-            Some(false) => 1.0,
-            _ => 0.0,
-        };
         per.entry((e.condition.clone(), e.seed))
             .or_default()
-            .push(alive);
+            .push(survived(&e.row.record));
     }
     let rows = labels
         .iter()
