@@ -422,6 +422,7 @@ struct StudyRecords {
     episodes: Vec<StudyEpisode>,
     curves: Vec<(String, u64, u64, analysis::emergence::Curve)>,
     tilts: std::collections::BTreeMap<String, f64>,
+    factors: std::collections::BTreeMap<String, (bool, bool)>,
 }
 
 impl StudyRecords {
@@ -431,18 +432,26 @@ impl StudyRecords {
         } else {
             (store.study_episodes(id).await?, Vec::new())
         };
+        let conditions = store.study_definition(id).await?.conditions;
         // θ_init [deg], 0 without the tilted-gravity field.
-        let tilts = store
-            .study_definition(id)
-            .await?
-            .conditions
+        let tilts = conditions
             .iter()
             .map(|(cid, c)| (cid.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
+            .collect();
+        // The 2 × 2 factors: any part of the PDW-inspired curriculum, and AMP.
+        let factors = conditions
+            .iter()
+            .map(|(cid, c)| {
+                let curriculum =
+                    c.tilt || c.velocity_band || c.positive_work || c.command_curriculum;
+                (cid.clone(), (curriculum, c.amp))
+            })
             .collect();
         Ok(StudyRecords {
             episodes,
             curves,
             tilts,
+            factors,
         })
     }
 
@@ -451,6 +460,7 @@ impl StudyRecords {
             episodes: &self.episodes,
             curves: &self.curves,
             tilts: &self.tilts,
+            factors: &self.factors,
         }
     }
 }

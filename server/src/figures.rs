@@ -1179,6 +1179,7 @@ mod tests {
             episodes: &[],
             curves: &[],
             tilts: &BTreeMap::new(),
+            factors: &BTreeMap::new(),
         };
         for (name, _) in FIGURES {
             let svg = render(name, &labels(), &none).unwrap().unwrap();

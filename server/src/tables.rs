@@ -15,6 +15,7 @@ use serde_json::Value;
 
 use crate::figures;
 use crate::store::StudyEpisode;
+use locomotion::command;
 use locomotion::stride::PhaseMetrics;
 
 /// The fixed-speed evaluation protocol's name in episode rows.
@@ -34,6 +35,8 @@ pub struct Inputs<'a> {
     pub curves: &'a [(String, u64, u64, Curve)],
     /// θ_init per condition [deg], 0 without the tilted-gravity field.
     pub tilts: &'a BTreeMap<String, f64>,
+    /// Per condition its 2 × 2 factors: (PDW-inspired curriculum, AMP).
+    pub factors: &'a BTreeMap<String, (bool, bool)>,
 }
 
 /// Whether table `name` reads the training curves.
@@ -42,7 +45,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 10] = [
+pub const TABLES: [(&str, &str); 12] = [
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
@@ -87,6 +90,17 @@ pub const TABLES: [(&str, &str); 10] = [
         "CoT of the omnidirectional random-command episodes by commanded direction (Tables \
          appf1 and appf2: forward, backward, lateral, walk_turn, all moving; spin and stand \
          excluded), with each condition's reduction against the first and a paired t-test",
+    ),
+    (
+        "omni_forward",
+        "Forward-command evaluation (Table omni) of the forward-phase episodes: CoT \
+         speed-matched over 0.5–1.4 m/s, tracking error, stuck rate (mean ± s.d. across seeds)",
+    ),
+    (
+        "factorial",
+        "2 × 2 decomposition of the CoT effect (Table factorial): curriculum alone, motion \
+         prior alone, both, the additive prediction and the interaction with its one-sample \
+         t-test, raw and speed-matched, in % of the baseline cell per seed",
     ),
     (
         "push_recovery",
@@ -358,6 +372,8 @@ pub fn build(
         "work_share" => Some(work_share(study, labels, inputs.episodes)),
         "omni_direction" => Some(omni_direction(study, labels, inputs.episodes)),
         "push_recovery" => Some(push_recovery(study, labels, inputs.episodes)),
+        "omni_forward" => Some(omni_forward(study, labels, inputs.episodes)),
+        "factorial" => Some(factorial(study, labels, inputs)),
         _ => None,
     }
 }
@@ -392,6 +408,7 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
     let columns = vec![
         Column::new("bin", "Bin", 0),
         Column::new("condition", "Condition", 0),
+        Column::new("seeds", "Seeds", 0),
         Column::new("episodes_per_seed", "$n$", 0),
         Column::mean_sd("cot", "CoT", 3),
         Column::new("reduction_pct", "Reduction [\\%]", 1),
@@ -408,11 +425,7 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
             })
             .unwrap_or_default()
     };
-    for bin in locomotion::command::DIRECTION_BINS
-        .iter()
-        .copied()
-        .chain([all])
-    {
+    for bin in command::DIRECTION_BINS.iter().copied().chain([all]) {
         let base = labels
             .first()
             .map(|(id, _)| seed_means(bin, id))
@@ -446,6 +459,7 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
             rows.push(vec![
                 Cell::Text(bin.to_string()),
                 Cell::Text(label.clone()),
+                Cell::Count(per_seed.len() as i64),
                 Cell::Count(n as i64),
                 ms(&values),
                 number(reduction),
@@ -457,10 +471,201 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
         name: format!("{study}_omni_direction"),
         caption: format!(
             "{study}: CoT by commanded direction of the random-command episodes (mean ± s.d. \
-             across seeds; n = mean episodes per seed in the bin; spin and stand commands, \
-             |v*| < 0.3 m/s, excluded; walk_turn: |ω*| ≥ 0.3 rad/s; forward and backward within \
-             30° of the x axis); reduction against the first condition, one-sided paired t-test \
-             over seeds"
+             across the seeds with episodes in the bin; n = mean episodes per seed in the bin; \
+             spin and stand commands, |v*| < {} m/s, excluded; walk_turn: |ω*| ≥ {} rad/s; \
+             forward and backward within {}° of the x axis); reduction against the first \
+             condition, one-sided paired t-test over seeds",
+            command::MOVING_SPEED,
+            command::TURN_RATE,
+            command::SAGITTAL_SECTOR_DEG
+        ),
+        columns,
+        rows,
+    }
+}
+
+/// Per (condition, seed) the CoT of the forward-phase episodes: the raw mean
+/// and, where the conditions share a realised-speed range within 0.5–1.4
+/// m/s, the speed-matched mean (Sec. IV-D).
+fn forward_cot(
+    episodes: &[StudyEpisode],
+) -> (BTreeMap<(String, u64), f64>, Option<speed::SpeedMatched>) {
+    let mut raw: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
+    let mut eps = Vec::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == FORWARD_PHASE) {
+        let (Some(cot), Some(v)) = (
+            field(&e.row.record, "cot"),
+            field(&e.row.record, "mean_speed"),
+        ) else {
+            continue;
+        };
+        raw.entry((e.condition.clone(), e.seed))
+            .or_default()
+            .push(cot);
+        eps.push(speed::Episode {
+            condition: e.condition.clone(),
+            seed: e.seed,
+            speed: v,
+            value: cot,
+        });
+    }
+    let raw = raw
+        .into_iter()
+        .filter_map(|(k, v)| mean(&v).map(|m| (k, m)))
+        .collect();
+    let matched = speed::compare(&eps, SPEED_BIN, Some(locomotion::stride::SPEED_RANGE)).ok();
+    (raw, matched)
+}
+
+/// Table omni: forward commands under the omnidirectional task.
+fn omni_forward(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    let (_, matched) = forward_cot(episodes);
+    let mut per: BTreeMap<(String, u64), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == FORWARD_PHASE) {
+        let p = per.entry((e.condition.clone(), e.seed)).or_default();
+        p.0.extend(field(&e.row.record, "tracking_error"));
+        if let Some(stuck) = e.row.record.get("stuck").and_then(Value::as_bool) {
+            p.1.push(if stuck { 100.0 } else { 0.0 });
+        }
+    }
+    let rows = labels
+        .iter()
+        .map(|(id, label)| {
+            let of = |k: usize| -> Vec<f64> {
+                per.iter()
+                    .filter(|((c, _), _)| c == id)
+                    .filter_map(|(_, v)| mean(if k == 0 { &v.0 } else { &v.1 }))
+                    .collect()
+            };
+            let cot = matched.as_ref().and_then(|m| m.conditions.get(id)).copied();
+            vec![
+                Cell::Text(label.clone()),
+                cot.map(Cell::MeanSd).unwrap_or(Cell::Missing),
+                ms(&of(0)),
+                ms(&of(1)),
+            ]
+        })
+        .collect();
+    let range = matched
+        .as_ref()
+        .map(|m| format!("{:.2}–{:.2} m/s", m.range[0], m.range[1]))
+        .unwrap_or_else(|| "no common realised-speed range".into());
+    Table {
+        name: format!("{study}_omni_forward"),
+        caption: format!(
+            "{study}: forward-command evaluation (v_x* ~ U(0.4, 1.6) m/s; mean ± s.d. across \
+             seeds): CoT speed-matched over {range}; stuck = a command realised at under half \
+             its speed"
+        ),
+        columns: vec![
+            Column::new("condition", "Condition", 0),
+            Column::mean_sd("cot_speed_matched", "CoT (speed-matched)", 4),
+            Column::mean_sd("tracking_error", "Tracking error [m/s]", 3),
+            Column::mean_sd("stuck_pct", "Stuck rate [\\%]", 2),
+        ],
+        rows,
+    }
+}
+
+/// Table factorial: the conditions are placed in the 2 × 2 design by their
+/// factors (curriculum, AMP); each seed with all four cells contributes.
+fn factorial(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table {
+    use analysis::factorial::{Cells, decompose};
+    let columns = vec![
+        Column::new("effect", "Effect", 0),
+        Column::mean_sd("raw_pct", "Raw [\\%]", 2),
+        Column::mean_sd("speed_matched_pct", "Speed-matched [\\%]", 2),
+    ];
+    let mut cell_of: BTreeMap<(bool, bool), &str> = BTreeMap::new();
+    let mut note = String::new();
+    for (id, _) in labels {
+        if let Some(f) = inputs.factors.get(id)
+            && cell_of.insert(*f, id).is_some()
+        {
+            note = format!(" Two conditions share the cell {f:?}; the design is not 2 × 2.");
+        }
+    }
+    let (raw, matched) = forward_cot(inputs.episodes);
+    let decomp = |values: &dyn Fn(&str, u64) -> Option<f64>| {
+        let ids: Option<Vec<&str>> = [(false, false), (true, false), (false, true), (true, true)]
+            .iter()
+            .map(|k| cell_of.get(k).copied())
+            .collect();
+        let ids = ids?;
+        let seeds: std::collections::BTreeSet<u64> = raw.keys().map(|(_, s)| *s).collect();
+        let cells: Vec<Cells> = seeds
+            .into_iter()
+            .filter_map(|seed| {
+                let y: Vec<f64> = ids
+                    .iter()
+                    .map(|id| values(id, seed))
+                    .collect::<Option<_>>()?;
+                // y[a][b]: a = curriculum, b = AMP.
+                Some(Cells {
+                    seed,
+                    y: [[y[0], y[2]], [y[1], y[3]]],
+                })
+            })
+            .collect();
+        decompose(&cells).ok()
+    };
+    let raw_f = decomp(&|id, seed| raw.get(&(id.to_string(), seed)).copied());
+    let matched_f = decomp(&|id, seed| {
+        matched
+            .as_ref()
+            .and_then(|m| m.per_seed.get(id))
+            .and_then(|s| s.get(&seed))
+            .copied()
+    });
+    let pick = |f: &Option<analysis::factorial::Factorial>, k: usize| -> Cell {
+        f.as_ref()
+            .map(|f| {
+                Cell::MeanSd(match k {
+                    0 => f.effect_a,
+                    1 => f.effect_b,
+                    2 => f.both,
+                    3 => f.additive,
+                    _ => f.interaction,
+                })
+            })
+            .unwrap_or(Cell::Missing)
+    };
+    let names = [
+        "Curriculum alone (no AMP)",
+        "Motion prior alone",
+        "Both",
+        "Additive prediction",
+        "Interaction",
+    ];
+    let rows = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            vec![
+                Cell::Text(n.to_string()),
+                pick(&raw_f, k),
+                pick(&matched_f, k),
+            ]
+        })
+        .collect();
+    let test = |f: &Option<analysis::factorial::Factorial>, what: &str| {
+        f.as_ref()
+            .map(|f| {
+                format!(
+                    " {what} interaction: t = {:.2}, one-sided p = {:.3} over {} seeds.",
+                    f.interaction_t, f.interaction_p_less, f.seeds
+                )
+            })
+            .unwrap_or_default()
+    };
+    Table {
+        name: format!("{study}_factorial"),
+        caption: format!(
+            "{study}: 2 × 2 decomposition of the CoT effect of the forward-phase episodes \
+             against the baseline cell (no curriculum, no AMP), per seed in % (mean ± s.d.); \
+             speed-matched over 0.5–1.4 m/s.{}{}{note}",
+            test(&raw_f, "Raw"),
+            test(&matched_f, "Speed-matched")
         ),
         columns,
         rows,
@@ -826,6 +1031,7 @@ mod tests {
                 episodes: &eps,
                 curves: &[],
                 tilts: &BTreeMap::new(),
+                factors: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -859,6 +1065,7 @@ mod tests {
                 episodes: &eps,
                 curves: &[],
                 tilts: &BTreeMap::new(),
+                factors: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -881,6 +1088,7 @@ mod tests {
                     episodes: &eps,
                     curves: &[],
                     tilts: &BTreeMap::new(),
+                    factors: &BTreeMap::new(),
                 }
             )
             .is_none()
@@ -910,6 +1118,7 @@ mod tests {
             episodes: &[],
             curves: &curves,
             tilts: &BTreeMap::new(),
+            factors: &BTreeMap::new(),
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -954,6 +1163,7 @@ mod tests {
             episodes: &eps,
             curves: &[],
             tilts: &BTreeMap::new(),
+            factors: &BTreeMap::new(),
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -998,6 +1208,7 @@ mod tests {
                 episodes: &eps,
                 curves: &[],
                 tilts: &tilts,
+                factors: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -1049,6 +1260,7 @@ mod tests {
             episodes: &eps,
             curves: &[],
             tilts: &BTreeMap::new(),
+            factors: &BTreeMap::new(),
         };
         let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -1114,6 +1326,7 @@ mod tests {
                 episodes: &eps,
                 curves: &[],
                 tilts: &BTreeMap::new(),
+                factors: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -1137,16 +1350,77 @@ mod tests {
             ]
         );
         // Forward, flat: seeds 0.6 and 0.66; pdw is 10 % lower in both seeds.
-        assert_eq!(t.rows[0][2], Cell::Count(2));
-        let Cell::MeanSd(c) = t.rows[0][3] else {
+        assert_eq!(
+            (&t.rows[0][2], &t.rows[0][3]),
+            (&Cell::Count(2), &Cell::Count(2))
+        );
+        let Cell::MeanSd(c) = t.rows[0][4] else {
             panic!()
         };
         assert!((c.mean - 0.63).abs() < 1e-12);
-        let Cell::Number(red) = t.rows[1][4] else {
+        let Cell::Number(red) = t.rows[1][5] else {
             panic!("{:?}", t.rows[1])
         };
         assert!((red - 10.0).abs() < 1e-9, "{red}");
         // All moving pools the three binned episodes of each seed.
-        assert_eq!(t.rows[4][2], Cell::Count(3));
+        assert_eq!(t.rows[4][3], Cell::Count(3));
+    }
+
+    #[test]
+    fn factorial_places_conditions_by_their_factors_and_decomposes_per_seed() {
+        let labels: Vec<(String, String)> = [
+            ("base", "Baseline"),
+            ("ours", "Ours"),
+            ("base-amp", "Baseline + AMP"),
+            ("ours-amp", "Ours + AMP"),
+        ]
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+        let factors = BTreeMap::from([
+            ("base".to_string(), (false, false)),
+            ("ours".to_string(), (true, false)),
+            ("base-amp".to_string(), (false, true)),
+            ("ours-amp".to_string(), (true, true)),
+        ]);
+        // Per seed the baseline CoT, then −4 % (curriculum), −10 % (AMP) and
+        // −17 % (both): additive −14 %, interaction −3 %, in every seed.
+        let mut eps = Vec::new();
+        for (seed, base) in [(1, 0.60), (2, 0.55), (3, 0.65)] {
+            for (c, f) in [
+                ("base", 1.0),
+                ("ours", 0.96),
+                ("base-amp", 0.90),
+                ("ours-amp", 0.83),
+            ] {
+                for v in [0.8, 1.2] {
+                    let r = json!({"cot": base * f, "mean_speed": v, "tracking_error": 0.1, "stuck": false});
+                    eps.push(record(c, seed, FORWARD_PHASE, r));
+                }
+            }
+        }
+        let inputs = Inputs {
+            episodes: &eps,
+            curves: &[],
+            tilts: &BTreeMap::new(),
+            factors: &factors,
+        };
+        let t = build("factorial", "omni", &labels, &inputs).unwrap();
+        let expect = [-4.0, -10.0, -17.0, -14.0, -3.0];
+        for (row, want) in t.rows.iter().zip(expect) {
+            for col in [1, 2] {
+                let Cell::MeanSd(m) = row[col] else {
+                    panic!("{row:?}")
+                };
+                assert!((m.mean - want).abs() < 1e-9 && m.sd < 1e-9, "{row:?}");
+            }
+        }
+        assert!(t.caption.contains("over 3 seeds"), "{}", t.caption);
+        let o = build("omni_forward", "omni", &labels, &inputs).unwrap();
+        assert_eq!(o.rows.len(), 4);
+        let Cell::MeanSd(stuck) = o.rows[0][3] else {
+            panic!()
+        };
+        assert_eq!((stuck.mean, stuck.sd), (0.0, 0.0));
     }
 }

@@ -28,6 +28,9 @@ use serde_json::Value;
 pub use client::Client;
 pub use error::{Result, WorkerError};
 
+/// A moving command realised at under this fraction of its speed is stuck.
+pub const STUCK_FRACTION: f64 = 0.5;
+
 /// How a worker runs.
 #[derive(Clone, Debug)]
 pub struct WorkerConfig {
@@ -364,6 +367,18 @@ pub fn episode_record(e: &EpisodeSummary, sagittal: bool) -> Value {
         obj.insert("cot_pos".into(), num(split.map(|s| s.0)));
         obj.insert("cot_neg".into(), num(split.map(|s| s.1)));
         obj.insert("gait_symmetry".into(), num(e.gait_symmetry()));
+        // Stuck (Sec. IV-D "Stuck and Tracking Rates": no progress on the
+        // command). The paper gives no threshold: a moving command (≥ 0.3
+        // m/s) realised at under half its speed is stuck; null otherwise.
+        let commanded = e.command[0].hypot(e.command[1]);
+        obj.insert(
+            "stuck".into(),
+            if commanded >= locomotion::command::MOVING_SPEED {
+                Value::from(e.mean_speed < STUCK_FRACTION * commanded)
+            } else {
+                Value::Null
+            },
+        );
         // The commanded direction's bin (App. F), null for spin and stand.
         obj.insert(
             "direction".into(),
