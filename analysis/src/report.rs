@@ -36,6 +36,20 @@ pub struct Column {
     /// Holds mean ± s.d. cells: two CSV columns even when every cell is
     /// missing, so the CSV's columns do not depend on the data.
     pub mean_sd: bool,
+    /// Which value is best, set in bold in LaTeX as the paper does.
+    pub best: Option<Best>,
+    /// Rows compared for "best" are those equal in every grouping column
+    /// (e.g. the commanded speed).
+    pub grouping: bool,
+}
+
+/// Which end of a column is best.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Best {
+    /// The lowest (CoT, work, tracking error).
+    Lower,
+    /// The highest (survival, symmetry).
+    Higher,
 }
 
 impl Column {
@@ -46,6 +60,32 @@ impl Column {
             heading: heading.into(),
             digits,
             mean_sd: false,
+            best: None,
+            grouping: false,
+        }
+    }
+
+    /// Bold the lowest value of each group in LaTeX.
+    pub fn lower_is_better(self) -> Column {
+        Column {
+            best: Some(Best::Lower),
+            ..self
+        }
+    }
+
+    /// Bold the highest value of each group in LaTeX.
+    pub fn higher_is_better(self) -> Column {
+        Column {
+            best: Some(Best::Higher),
+            ..self
+        }
+    }
+
+    /// Compare rows for "best" only within equal values of this column.
+    pub fn grouping(self) -> Column {
+        Column {
+            grouping: true,
+            ..self
         }
     }
 
@@ -164,7 +204,50 @@ impl Table {
         out
     }
 
-    /// A LaTeX `table` with a `tabular` (booktabs rules).
+    /// (row, column) of each best value: per column with a [`Best`], the
+    /// extreme mean within each group of rows equal in the grouping
+    /// columns; ties are all bold, and a group of one row has no best.
+    fn best_cells(&self) -> Vec<(usize, usize)> {
+        let value = |c: &Cell| match c {
+            Cell::Number(x) => Some(*x),
+            Cell::MeanSd(m) => Some(m.mean),
+            _ => None,
+        };
+        let key = |row: &Vec<Cell>| -> String {
+            self.columns
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.grouping)
+                .map(|(i, _)| format!("{:?}", row.get(i)))
+                .collect::<Vec<_>>()
+                .join("|")
+        };
+        let mut out = Vec::new();
+        for (i, col) in self.columns.iter().enumerate() {
+            let Some(best) = col.best else { continue };
+            let mut groups: std::collections::BTreeMap<String, Vec<(usize, f64)>> =
+                std::collections::BTreeMap::new();
+            for (r, row) in self.rows.iter().enumerate() {
+                // Compared as printed, so a tie in the last digit is a tie.
+                if let Some(v) = row.get(i).and_then(value).filter(|v| v.is_finite()) {
+                    let shown: f64 = fixed(v, col.digits).parse().unwrap_or(v);
+                    groups.entry(key(row)).or_default().push((r, shown));
+                }
+            }
+            for members in groups.values().filter(|m| m.len() > 1) {
+                let pick = members.iter().map(|m| m.1);
+                let target = match best {
+                    Best::Lower => pick.fold(f64::INFINITY, f64::min),
+                    Best::Higher => pick.fold(f64::NEG_INFINITY, f64::max),
+                };
+                out.extend(members.iter().filter(|m| m.1 == target).map(|m| (m.0, i)));
+            }
+        }
+        out
+    }
+
+    /// A LaTeX `table` with a `tabular` in the paper's style: `\hline`
+    /// rules, `$m{\pm}s$` cells, the best of each group in bold.
     pub fn to_latex(&self) -> String {
         let align: String = self
             .columns
@@ -192,23 +275,29 @@ impl Table {
         let heads: Vec<String> = self.columns.iter().map(|c| c.heading.clone()).collect();
         out += &heads.join(" & ");
         out += " \\\\\n\\hline\n";
-        for row in &self.rows {
+        let best = self.best_cells();
+        for (r, row) in self.rows.iter().enumerate() {
             let cells: Vec<String> = self
                 .columns
                 .iter()
                 .enumerate()
-                .map(|(i, c)| match row.get(i).unwrap_or(&Cell::Missing) {
-                    Cell::Text(s) => latex_escape(s),
-                    Cell::Count(n) => n.to_string(),
-                    Cell::Number(x) => fixed(*x, c.digits),
-                    Cell::MeanSd(m) => {
-                        format!(
-                            "${}{{\\pm}}{}$",
-                            fixed(m.mean, c.digits),
-                            fixed(m.sd, c.digits)
-                        )
+                .map(|(i, c)| {
+                    let bold = best.contains(&(r, i));
+                    match row.get(i).unwrap_or(&Cell::Missing) {
+                        Cell::Text(s) => latex_escape(s),
+                        Cell::Count(n) => n.to_string(),
+                        Cell::Number(x) if bold => format!("\\textbf{{{}}}", fixed(*x, c.digits)),
+                        Cell::Number(x) => fixed(*x, c.digits),
+                        Cell::MeanSd(m) => {
+                            let (mean, sd) = (fixed(m.mean, c.digits), fixed(m.sd, c.digits));
+                            if bold {
+                                format!("$\\mathbf{{{mean}{{\\pm}}{sd}}}$")
+                            } else {
+                                format!("${mean}{{\\pm}}{sd}$")
+                            }
+                        }
+                        Cell::Missing => "--".into(),
                     }
-                    Cell::Missing => "--".into(),
                 })
                 .collect();
             out += &cells.join(" & ");
@@ -289,5 +378,63 @@ mod tests {
         assert_eq!(fixed(-0.0001, 1), "0.0");
         assert_eq!(fixed(-0.06, 1), "-0.1");
         assert_eq!(fixed(0.0, 2), "0.00");
+    }
+
+    #[test]
+    fn latex_bolds_the_best_value_of_each_group() {
+        let m = |mean: f64| Cell::MeanSd(MeanSd { mean, sd: 0.01 });
+        let t = Table {
+            name: "t".into(),
+            caption: String::new(),
+            columns: vec![
+                Column::new("condition", "Condition", 0),
+                Column::new("speed", "v", 1).grouping(),
+                Column::mean_sd("cot", "CoT", 2).lower_is_better(),
+                Column::new("survival", "Surv.", 2).higher_is_better(),
+            ],
+            rows: vec![
+                vec![
+                    Cell::Text("A".into()),
+                    Cell::Number(0.5),
+                    m(0.60),
+                    Cell::Number(0.9),
+                ],
+                vec![
+                    Cell::Text("B".into()),
+                    Cell::Number(0.5),
+                    m(0.55),
+                    Cell::Number(0.9),
+                ],
+                vec![
+                    Cell::Text("A".into()),
+                    Cell::Number(1.0),
+                    m(0.50),
+                    Cell::Number(1.0),
+                ],
+                vec![
+                    Cell::Text("B".into()),
+                    Cell::Number(1.0),
+                    m(0.52),
+                    Cell::Number(0.8),
+                ],
+            ],
+        };
+        let tex = t.to_latex();
+        // Per speed: B's CoT at 0.5 m/s, A's at 1.0 m/s; survival ties at 0.5 are both bold.
+        assert!(
+            tex.contains("B & 0.5 & $\\mathbf{0.55{\\pm}0.01}$ & \\textbf{0.90}"),
+            "{tex}"
+        );
+        assert!(
+            tex.contains("A & 0.5 & $0.60{\\pm}0.01$ & \\textbf{0.90}"),
+            "{tex}"
+        );
+        assert!(
+            tex.contains("A & 1.0 & $\\mathbf{0.50{\\pm}0.01}$ & \\textbf{1.00}"),
+            "{tex}"
+        );
+        assert!(tex.contains("B & 1.0 & $0.52{\\pm}0.01$ & 0.80"), "{tex}");
+        // CSV is unchanged by emphasis.
+        assert!(!t.to_csv().contains("textbf"));
     }
 }

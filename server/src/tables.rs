@@ -202,15 +202,15 @@ pub fn build(
         "summary" => {
             let columns = vec![
                 Column::new("condition", "Condition", 0),
-                Column::new("speed", "$v^*$ [m/s]", 1),
+                Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
                 Column::new("seeds", "Seeds", 0),
-                Column::mean_sd("survival", "Survival", 2),
-                Column::mean_sd("tracking_error", "$|v-v^*|$ [m/s]", 3),
+                Column::mean_sd("survival", "Survival", 2).higher_is_better(),
+                Column::mean_sd("tracking_error", "$|v-v^*|$ [m/s]", 3).lower_is_better(),
                 Column::mean_sd("mean_speed", "$\\bar v$ [m/s]", 3),
-                Column::mean_sd("cot", "CoT", 3),
-                Column::mean_sd("cot_pos", "CoT$^+$", 3),
-                Column::mean_sd("cot_neg", "CoT$^-$", 3),
-                Column::mean_sd("gait_symmetry", "Symmetry", 2),
+                Column::mean_sd("cot", "CoT", 3).lower_is_better(),
+                Column::mean_sd("cot_pos", "CoT$^+$", 3).lower_is_better(),
+                Column::mean_sd("cot_neg", "CoT$^-$", 3).lower_is_better(),
+                Column::mean_sd("gait_symmetry", "Symmetry", 2).higher_is_better(),
             ];
             let mut rows = Vec::new();
             for (id, label) in labels {
@@ -250,7 +250,7 @@ pub fn build(
                 Column::new("speed_low", "From [m/s]", 2),
                 Column::new("speed_high", "To [m/s]", 2),
                 Column::new("bins", "Bins", 0),
-                Column::mean_sd("cot", "CoT (speed-matched)", 3),
+                Column::mean_sd("cot", "CoT (speed-matched)", 3).lower_is_better(),
             ];
             let eps: Vec<speed::Episode> = inputs
                 .episodes
@@ -299,11 +299,11 @@ pub fn build(
         "cot_vs_baseline" => {
             let columns = vec![
                 Column::new("condition", "Condition", 0),
-                Column::new("speed", "$v^*$ [m/s]", 1),
+                Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
                 Column::new("pairs", "Seeds", 0),
                 Column::mean_sd("baseline_cot", "CoT (baseline)", 3),
-                Column::mean_sd("cot", "CoT", 3),
-                Column::new("reduction_pct", "Reduction [\\%]", 1),
+                Column::mean_sd("cot", "CoT", 3).lower_is_better(),
+                Column::new("reduction_pct", "Reduction [\\%]", 1).higher_is_better(),
                 Column::new("t", "$t$", 2),
                 Column::new("p", "$p$", 4),
                 Column::new("significance", "", 0),
@@ -406,11 +406,11 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
         }
     }
     let columns = vec![
-        Column::new("bin", "Bin", 0),
+        Column::new("bin", "Bin", 0).grouping(),
         Column::new("condition", "Condition", 0),
         Column::new("seeds", "Seeds", 0),
         Column::new("episodes_per_seed", "$n$", 0),
-        Column::mean_sd("cot", "CoT", 3),
+        Column::mean_sd("cot", "CoT", 3).lower_is_better(),
         Column::new("reduction_pct", "Reduction [\\%]", 1),
         Column::new("p", "$p$", 4),
     ];
@@ -559,9 +559,9 @@ fn omni_forward(study: &str, labels: &[(String, String)], episodes: &[StudyEpiso
         ),
         columns: vec![
             Column::new("condition", "Condition", 0),
-            Column::mean_sd("cot_speed_matched", "CoT (speed-matched)", 4),
+            Column::mean_sd("cot_speed_matched", "CoT (speed-matched)", 4).lower_is_better(),
             Column::mean_sd("tracking_error", "Tracking error [m/s]", 3),
-            Column::mean_sd("stuck_pct", "Stuck rate [\\%]", 2),
+            Column::mean_sd("stuck_pct", "Stuck rate [\\%]", 2).lower_is_better(),
         ],
         rows,
     }
@@ -706,7 +706,7 @@ fn push_recovery(study: &str, labels: &[(String, String)], episodes: &[StudyEpis
         columns: vec![
             Column::new("condition", "Condition", 0),
             Column::new("seeds", "Seeds", 0),
-            Column::mean_sd("survival", "Survival", 3),
+            Column::mean_sd("survival", "Survival", 3).higher_is_better(),
         ],
         rows,
     }
@@ -721,10 +721,10 @@ fn tilt_sweep(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Tabl
         Column::new("condition", "Condition", 0),
         Column::new("theta_init", "$\\theta_{\\mathrm{init}}$ [deg]", 1),
         Column::new("seeds", "Seeds", 0),
-        Column::mean_sd("work_pos_per_m", "$W^{+}/d$ [J/m]", 1),
-        Column::mean_sd("work_per_m", "$(W^{+}{+}W^{-})/d$ [J/m]", 1),
+        Column::mean_sd("work_pos_per_m", "$W^{+}/d$ [J/m]", 1).lower_is_better(),
+        Column::mean_sd("work_per_m", "$(W^{+}{+}W^{-})/d$ [J/m]", 1).lower_is_better(),
         Column::new("vs_5deg_pct", "vs.\\ $5^{\\circ}$ [\\%]", 1),
-        Column::new("survival", "Surv.", 3),
+        Column::new("survival", "Surv.", 3).higher_is_better(),
         Column::new("failed_seeds", "Failed seeds", 0),
     ];
     let rows = points
