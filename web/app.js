@@ -153,13 +153,26 @@ function renderTable(t) {
 }
 
 // Figures and tables only change when a run finishes: they are fetched
-// again only then, and the same nodes are shown between refreshes.
-let resultsCache = { key: null, node: null };
+// again only then, and the same nodes are shown between refreshes. The
+// promise is kept, so a refresh that starts while they load waits for the
+// same nodes instead of building others.
+let resultsCache = { key: null, promise: null };
 
-async function results(study, runs, tables) {
+function results(study, runs, tables) {
   const done = runs.filter((r) => r.status === "succeeded").map((r) => r.id).join(",");
   const key = `${study.id}:${done}`;
-  if (resultsCache.key === key) return resultsCache.node;
+  if (resultsCache.key !== key) {
+    const promise = buildResults(study, tables);
+    resultsCache = { key, promise };
+    // A failed load is retried at the next refresh.
+    promise.catch(() => {
+      if (resultsCache.promise === promise) resultsCache = { key: null, promise: null };
+    });
+  }
+  return resultsCache.promise;
+}
+
+async function buildResults(study, tables) {
   const figures = await api(`/api/studies/${study.id}/figures`);
   const figNodes = await Promise.all(
     figures.map(async (f) => {
@@ -187,9 +200,7 @@ async function results(study, runs, tables) {
       );
     }),
   );
-  const node = el("div", { id: "results" }, el("h3", {}, "Results"), el("div", { class: "figures" }, ...figNodes), el("h3", {}, "Tables"), ...tableNodes);
-  resultsCache = { key, node };
-  return node;
+  return el("div", { id: "results" }, el("h3", {}, "Results"), el("div", { class: "figures" }, ...figNodes), el("h3", {}, "Tables"), ...tableNodes);
 }
 
 // A line plot of one logged quantity against the update index; `key` is a
@@ -292,7 +303,17 @@ async function viewRun(root, id) {
   );
 }
 
+// One refresh at a time: a slow one is not overtaken by the next tick; a
+// request that arrives meanwhile (a hash change) runs right after it.
+let refreshing = false;
+let again = false;
+
 async function refresh() {
+  if (refreshing) {
+    again = true;
+    return;
+  }
+  refreshing = true;
   const root = $("#view");
   try {
     const h = await api("/api/health");
@@ -304,6 +325,12 @@ async function refresh() {
     else await viewStudies(root);
   } catch (e) {
     $("#health").textContent = `error: ${e.message}`;
+  } finally {
+    refreshing = false;
+    if (again) {
+      again = false;
+      refresh();
+    }
   }
 }
 

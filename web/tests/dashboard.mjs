@@ -54,6 +54,25 @@ try {
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
 
+  // Saves what the link at `selector` downloads. The click is dispatched on
+  // the anchor itself, so no hit-testing against a page that re-renders
+  // every 2 s is involved; a download that does not start is retried (and
+  // reported), since headless chromium now and then drops one.
+  async function download(selector) {
+    for (let attempt = 1; ; attempt++) {
+      try {
+        const [dl] = await Promise.all([
+          page.waitForEvent("download", { timeout: 10000 }),
+          page.locator(selector).dispatchEvent("click"),
+        ]);
+        if (attempt > 1) console.log(`note: ${selector} downloaded at attempt ${attempt}`);
+        return dl;
+      } catch (e) {
+        if (attempt === 3) throw e;
+      }
+    }
+  }
+
   if (phase === "progress") {
     const workerToken = arg3;
     const runs = await json(`/api/runs?study=${study}`);
@@ -113,7 +132,7 @@ try {
         check(texts.some((t) => t.includes(want)), `figure ${f.name} shows series "${want}"`);
       }
       check(shapes > 5, `figure ${f.name} draws its series (${shapes} shapes)`);
-      const [dl] = await Promise.all([page.waitForEvent("download"), page.click(`figure[data-figure="${f.name}"] figcaption a`)]);
+      const dl = await download(`figure[data-figure="${f.name}"] figcaption a`);
       const saved = readFileSync(await dl.path(), "utf8");
       check(saved.startsWith("<svg") && dl.suggestedFilename().endsWith(`${f.name}.svg`), `figure ${f.name} downloads as ${dl.suggestedFilename()}`);
     }
@@ -124,7 +143,7 @@ try {
       const rows = await page.$$eval(`section[data-table="${t.name}"] table tbody tr`, (trs) => trs.length);
       check(rows === data.rows.length, `table ${t.name} renders its ${data.rows.length} rows`);
       for (const [cls, ext] of [["csv", "csv"], ["latex", "latex"]]) {
-        const [dl] = await Promise.all([page.waitForEvent("download"), page.click(`section[data-table="${t.name}"] a.${cls}`)]);
+        const dl = await download(`section[data-table="${t.name}"] a.${cls}`);
         const saved = readFileSync(await dl.path(), "utf8");
         const printed = readFileSync(join(exportDir, `${t.name}.${ext}`), "utf8");
         check(saved === printed, `table ${t.name}: the ${ext} download equals pdwlab export (${saved.length} bytes)`);
