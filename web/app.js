@@ -132,7 +132,17 @@ async function viewStudy(root, id) {
 }
 
 // LaTeX headings (`$v^*$ [m/s]`) as plain text.
-const plainHeading = (h) => h.replace(/\\%/g, "%").replace(/\\geq/g, "≥").replace(/[$\\{}^]/g, "").replace(/\s+/g, " ").trim();
+const plainHeading = (h) =>
+  h
+    .replace(/\\bar\s*v/g, "v̄")
+    .replace(/\\(mathrm|textbf)/g, "")
+    .replace(/\\theta/g, "θ")
+    .replace(/\\circ/g, "°")
+    .replace(/\\%/g, "%")
+    .replace(/\\geq/g, "≥")
+    .replace(/[$\\{}^]/g, "")
+    .replace(/\s+/g, " ")
+    .trim();
 
 function cellText(c, col) {
   if (c === null || c === undefined) return "–";
