@@ -14,7 +14,6 @@ use std::process::Command;
 use std::time::Duration;
 
 use common::*;
-use serde_json::json;
 
 fn web_tests() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../web/tests")
@@ -63,23 +62,7 @@ fn the_dashboard_shows_progress_live_and_its_figures_and_downloads_match_the_exp
     }
     let data = temp_dir("browser");
     let s = Server::start(&data, 30, "127.0.0.1:0");
-    let body = json!({
-        "definition": std::fs::read_to_string(forward_toml()).unwrap(),
-        "scale": "smoke",
-        "conditions": ["flat", "flat-vb", "slope-vb-pw"],
-        "seeds": [1, 2],
-    });
-    let (status, text) = call(
-        "post",
-        &format!("{}/api/studies", s.url),
-        Some(&s.token("submit")),
-        Some(body.to_string().as_bytes()),
-    );
-    assert_eq!(status, 201, "{text}");
-    let study = serde_json::from_str::<serde_json::Value>(&text).unwrap()["study"]
-        .as_i64()
-        .unwrap()
-        .to_string();
+    let study = submit(&s, &["flat", "flat-vb", "slope-vb-pw"], &[1, 2], &[]).to_string();
     // Queued runs, then one advanced by hand through the worker API.
     node(&["progress", &s.url, &study, &s.token("worker")]);
     // Real workers finish the study.

@@ -362,14 +362,14 @@ pub fn common_bins(pools: &BTreeMap<(String, u64), PhaseBins>) -> Vec<usize> {
 }
 
 /// Table appjoint2's metrics per condition, one per seed with strides, over
-/// the speed bins common to every run with strides.
+/// the speed bins common to every run with strides (returned first).
 pub fn phase_metrics_by_seed(
     labels: &[(String, String)],
     episodes: &[StudyEpisode],
-) -> Vec<(String, Vec<stride::PhaseMetrics>)> {
+) -> (Vec<usize>, Vec<(String, Vec<stride::PhaseMetrics>)>) {
     let pools = pooled_phase_bins(episodes);
     let bins = common_bins(&pools);
-    labels
+    let metrics = labels
         .iter()
         .map(|(id, label)| {
             let m = pools
@@ -380,7 +380,8 @@ pub fn phase_metrics_by_seed(
                 .collect();
             (label.clone(), m)
         })
-        .collect()
+        .collect();
+    (bins, metrics)
 }
 
 /// Fig. joint_power_phase over the bins common to every run with strides.
@@ -738,18 +739,22 @@ pub fn draw_emergence(
             .unwrap_or(1)
             .max(1) as f64;
         let colour_of = |l: &str| colour(labels.iter().position(|x| x.1 == l).unwrap_or(0));
-        let steps: Vec<_> = series
-            .iter()
-            .map(|s| {
-                let pts = s
-                    .updates
-                    .iter()
-                    .zip(&s.steps)
-                    .map(|(u, m)| (*u as f64, *m))
-                    .collect();
-                (s.label.clone(), colour_of(&s.label), pts)
-            })
-            .collect();
+        // One band per condition of the quantity `get` picks.
+        let bands = |get: fn(&EmergenceSeries) -> &[MeanSd]| -> Vec<Band> {
+            series
+                .iter()
+                .map(|s| {
+                    let pts = s
+                        .updates
+                        .iter()
+                        .zip(get(s))
+                        .map(|(u, m)| (*u as f64, *m))
+                        .collect();
+                    (s.label.clone(), colour_of(&s.label), pts)
+                })
+                .collect()
+        };
+        let steps = bands(|s| &s.steps);
         let smax = top(series
             .iter()
             .flat_map(|s| s.steps.iter().map(|m| m.mean + m.sd))
@@ -766,18 +771,7 @@ pub fn draw_emergence(
             &steps,
             &[],
         )?;
-        let frac: Vec<_> = series
-            .iter()
-            .map(|s| {
-                let pts = s
-                    .updates
-                    .iter()
-                    .zip(&s.fraction)
-                    .map(|(u, m)| (*u as f64, *m))
-                    .collect();
-                (s.label.clone(), colour_of(&s.label), pts)
-            })
-            .collect();
+        let frac = bands(|s| &s.fraction);
         band_panel(
             &panels[1],
             &Panel {

@@ -794,7 +794,8 @@ fn joint_phase(study: &str, labels: &[(String, String)], episodes: &[StudyEpisod
         Column::new("seeds", "Seeds", 0),
     ];
     columns.extend(metrics.iter().map(|(k, h, d, _)| Column::mean_sd(k, h, *d)));
-    let rows = figures::phase_metrics_by_seed(labels, episodes)
+    let (bins, by_condition) = figures::phase_metrics_by_seed(labels, episodes);
+    let rows = by_condition
         .into_iter()
         .map(|(label, per_seed)| {
             let mut row = vec![Cell::Text(label), Cell::Count(per_seed.len() as i64)];
@@ -805,7 +806,6 @@ fn joint_phase(study: &str, labels: &[(String, String)], episodes: &[StudyEpisod
             row
         })
         .collect();
-    let bins = figures::common_bins(&figures::pooled_phase_bins(episodes));
     let range = match (bins.first(), bins.last()) {
         (Some(a), Some(b)) => format!(
             "{:.1}–{:.1} m/s",
