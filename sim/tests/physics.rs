@@ -225,6 +225,74 @@ fn work_equals_energy_change_without_contacts() {
     );
 }
 
+/// Knee and elbow driven 1 rad past their limits (upper and lower): with
+/// joint limits on they stop at the limit; with them off they pass it. The
+/// patched rapier skips the constraint solve of limits that are not
+/// violated (vendor/rapier3d/PDWLAB_PATCH.md), so this checks that the ones
+/// that are violated still engage.
+fn joints_driven_past_their_limits(joint_limits: bool) -> Vec<(String, f64, f64, f32)> {
+    let mut robot = Robot::by_name("g1_29dof")
+        .unwrap()
+        .with_root(RootMode::Fixed);
+    robot.variant.self_collisions = false;
+    robot.description.poses.get_mut("home").unwrap().base_height = 1.5;
+    let config = SimConfig {
+        joint_limits,
+        ..SimConfig::default()
+    };
+    let mut e = env(&robot, config, 4);
+    let actuators = e.model().actuators.clone();
+    let driven = |name: &str| {
+        if name == "left_knee_joint" || name == "right_elbow_joint" {
+            Some(true)
+        } else if name == "right_knee_joint" || name == "left_elbow_joint" {
+            Some(false)
+        } else {
+            None
+        }
+    };
+    let targets: Vec<f32> = actuators
+        .iter()
+        .map(|a| match driven(&a.name) {
+            Some(true) => (a.limits.1 + 1.0) as f32,
+            Some(false) => (a.limits.0 - 1.0) as f32,
+            None => a.default_q as f32,
+        })
+        .collect();
+    for _ in 0..50 {
+        e.step(&targets).unwrap();
+    }
+    let q = e.frame().q.clone();
+    actuators
+        .iter()
+        .zip(q)
+        .filter_map(|(a, q)| {
+            driven(&a.name).map(|upper| {
+                let limit = if upper { a.limits.1 } else { a.limits.0 };
+                (a.name.clone(), limit, if upper { 1.0 } else { -1.0 }, q)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn violated_joint_limits_stop_the_joint() {
+    for (name, limit, sign, q) in joints_driven_past_their_limits(true) {
+        let past = sign * (q as f64 - limit);
+        assert!(
+            past < 0.05 && past > -0.1,
+            "{name}: q = {q} against limit {limit} (past it by {past} rad)"
+        );
+    }
+    for (name, limit, sign, q) in joints_driven_past_their_limits(false) {
+        let past = sign * (q as f64 - limit);
+        assert!(
+            past > 0.3,
+            "{name} without limits: q = {q}, limit {limit}: the drive must pass it"
+        );
+    }
+}
+
 /// A 10 kg box (0.4 × 0.4 × 0.2 m) with a passive 10 g flywheel inside, so
 /// that it goes through the same multibody path as the robot.
 fn box_robot(height: f64) -> Robot {
