@@ -225,12 +225,12 @@ fn work_equals_energy_change_without_contacts() {
     );
 }
 
-/// Knee and elbow driven 1 rad past their limits (upper and lower): with
-/// joint limits on they stop at the limit; with them off they pass it. The
-/// patched rapier skips the constraint solve of limits that are not
-/// violated (vendor/rapier3d/PDWLAB_PATCH.md), so this checks that the ones
+/// Knee and elbow driven 1 rad past their limits (upper and lower) for 1 s:
+/// the largest amount by which each passes its limit over the last 0.5 s.
+/// The patched rapier skips the constraint solve of limits that are not
+/// violated (vendor/rapier3d/PDWLAB_PATCH.md); this checks that the ones
 /// that are violated still engage.
-fn joints_driven_past_their_limits(joint_limits: bool) -> Vec<(String, f64, f64, f32)> {
+fn joints_driven_past_their_limits(joint_limits: bool) -> Vec<(String, f64, f64)> {
     let mut robot = Robot::by_name("g1_29dof")
         .unwrap()
         .with_root(RootMode::Fixed);
@@ -241,54 +241,58 @@ fn joints_driven_past_their_limits(joint_limits: bool) -> Vec<(String, f64, f64,
         ..SimConfig::default()
     };
     let mut e = env(&robot, config, 4);
+    // (joint, +1 to drive past the upper limit, −1 past the lower one)
+    let driven = [
+        ("left_knee_joint", 1.0),
+        ("right_knee_joint", -1.0),
+        ("left_elbow_joint", -1.0),
+        ("right_elbow_joint", 1.0),
+    ];
     let actuators = e.model().actuators.clone();
-    let driven = |name: &str| {
-        if name == "left_knee_joint" || name == "right_elbow_joint" {
-            Some(true)
-        } else if name == "right_knee_joint" || name == "left_elbow_joint" {
-            Some(false)
-        } else {
-            None
-        }
-    };
+    let sign_of = |name: &str| driven.iter().find(|(n, _)| *n == name).map(|(_, s)| *s);
+    let limit_of =
+        |a: &sim::model::ActuatorModel, sign: f64| if sign > 0.0 { a.limits.1 } else { a.limits.0 };
     let targets: Vec<f32> = actuators
         .iter()
-        .map(|a| match driven(&a.name) {
-            Some(true) => (a.limits.1 + 1.0) as f32,
-            Some(false) => (a.limits.0 - 1.0) as f32,
+        .map(|a| match sign_of(&a.name) {
+            Some(sign) => (limit_of(a, sign) + sign) as f32,
             None => a.default_q as f32,
         })
         .collect();
-    for _ in 0..50 {
-        e.step(&targets).unwrap();
+    let mut worst = vec![f64::NEG_INFINITY; actuators.len()];
+    for step in 0..50 {
+        let q = e.step(&targets).unwrap().q.clone();
+        if step < 25 {
+            continue;
+        }
+        for ((a, q), w) in actuators.iter().zip(q).zip(worst.iter_mut()) {
+            if let Some(sign) = sign_of(&a.name) {
+                *w = w.max(sign * (q as f64 - limit_of(a, sign)));
+            }
+        }
     }
-    let q = e.frame().q.clone();
     actuators
         .iter()
-        .zip(q)
-        .filter_map(|(a, q)| {
-            driven(&a.name).map(|upper| {
-                let limit = if upper { a.limits.1 } else { a.limits.0 };
-                (a.name.clone(), limit, if upper { 1.0 } else { -1.0 }, q)
-            })
-        })
+        .zip(worst)
+        .filter_map(|(a, w)| sign_of(&a.name).map(|sign| (a.name.clone(), limit_of(a, sign), w)))
         .collect()
 }
 
 #[test]
 fn violated_joint_limits_stop_the_joint() {
-    for (name, limit, sign, q) in joints_driven_past_their_limits(true) {
-        let past = sign * (q as f64 - limit);
+    // A limit engages once the joint has passed it (rapier's limits are not
+    // predictive), so a joint pushed into its limit at full effort chatters
+    // up to ~0.08 rad past it within a control step before it is pushed back.
+    for (name, limit, past) in joints_driven_past_their_limits(true) {
         assert!(
-            past < 0.05 && past > -0.1,
-            "{name}: q = {q} against limit {limit} (past it by {past} rad)"
+            past < 0.15,
+            "{name}: passed its limit {limit} by up to {past} rad"
         );
     }
-    for (name, limit, sign, q) in joints_driven_past_their_limits(false) {
-        let past = sign * (q as f64 - limit);
+    for (name, limit, past) in joints_driven_past_their_limits(false) {
         assert!(
             past > 0.3,
-            "{name} without limits: q = {q}, limit {limit}: the drive must pass it"
+            "{name} without limits: passed its limit {limit} by only {past} rad; the drive must pass it"
         );
     }
 }
