@@ -167,20 +167,26 @@ fn stands_five_seconds_under_pd() {
     );
 }
 
-#[test]
-fn work_equals_energy_change_without_contacts() {
-    // Fixed base in the air, no self contacts: every joule the actuators do
-    // must show up as kinetic plus potential energy.
+/// The G1 bolted 1.5 m above the floor without self contacts: nothing
+/// touches anything, so only the actuators and gravity act.
+fn fixed_base_in_the_air(config: SimConfig, seed: u64) -> Env {
     let mut robot = Robot::by_name("g1_29dof")
         .unwrap()
         .with_root(RootMode::Fixed);
     robot.variant.self_collisions = false;
     robot.description.poses.get_mut("home").unwrap().base_height = 1.5;
+    env(&robot, config, seed)
+}
+
+#[test]
+fn work_equals_energy_change_without_contacts() {
+    // Fixed base in the air, no self contacts: every joule the actuators do
+    // must show up as kinetic plus potential energy.
     let config = SimConfig {
         joint_limits: false,
         ..SimConfig::default()
     };
-    let mut e = env(&robot, config, 3);
+    let mut e = fixed_base_in_the_air(config, 3);
     let home = default_targets(&e);
     e.step(&home).unwrap(); // rapier fills in world mass properties on its first step
     let (ke0, pe0) = e.energy();
@@ -231,16 +237,11 @@ fn work_equals_energy_change_without_contacts() {
 /// violated (vendor/rapier3d/PDWLAB_PATCH.md); this checks that the ones
 /// that are violated still engage.
 fn joints_driven_past_their_limits(joint_limits: bool) -> Vec<(String, f64, f64)> {
-    let mut robot = Robot::by_name("g1_29dof")
-        .unwrap()
-        .with_root(RootMode::Fixed);
-    robot.variant.self_collisions = false;
-    robot.description.poses.get_mut("home").unwrap().base_height = 1.5;
     let config = SimConfig {
         joint_limits,
         ..SimConfig::default()
     };
-    let mut e = env(&robot, config, 4);
+    let mut e = fixed_base_in_the_air(config, 4);
     // (joint, +1 to drive past the upper limit, −1 past the lower one)
     let driven = [
         ("left_knee_joint", 1.0),
