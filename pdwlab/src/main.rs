@@ -408,6 +408,18 @@ fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -
     if threads == 0 {
         anyhow::bail!("--threads must be at least 1");
     }
+    // candle sizes its own thread pools (the one its element-wise kernels run
+    // on, and the count it hands gemm) once, on first use, from these two
+    // variables, else from the core count: without them `--threads 1` still
+    // ran candle's element-wise work on every core.
+    let n = threads.to_string();
+    // SAFETY: called before any worker thread exists (the tokio runtimes and
+    // rayon pools are all started inside `f`), so nothing reads the
+    // environment concurrently.
+    unsafe {
+        std::env::set_var("CANDLE_NUM_THREADS", &n);
+        std::env::set_var("RAYON_NUM_THREADS", &n);
+    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?

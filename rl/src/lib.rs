@@ -5,6 +5,8 @@
 //! environments at once) and knows nothing of robots or HTTP.
 //!
 //! - [`nets`]: MLP (ELU) and LSTM + MLP head; actor and critic each have their own.
+//!   The LSTM runs as one hand-written op per sequence (`lstm_op`), forward and
+//!   back-propagation through time, on gemm with its AVX-512 kernels.
 //! - [`ppo`]: rollout → GAE → clipped-surrogate epochs with the KL-adaptive
 //!   learning rate, as rsl_rl; defaults are the paper's table `tab:impl_ppo`.
 //! - [`checkpoint`]: the whole trainer state, so a resumed run continues bit for bit.
@@ -16,18 +18,18 @@
 
 pub mod adam;
 pub mod checkpoint;
+mod cpu;
 pub mod env;
 pub mod error;
+mod float;
 pub mod fused;
 pub mod history;
+mod lstm_op;
 pub mod nets;
 pub mod normalizer;
 pub mod pendulum;
 pub mod policy;
 pub mod ppo;
-
-// Linked only to turn on gemm's AVX-512 kernels (feature `x86-v4`) for candle.
-use gemm as _;
 
 pub use env::{StepOutput, VecEnv};
 pub use error::{Result, RlError};

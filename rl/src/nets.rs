@@ -167,28 +167,29 @@ impl Lstm {
         })
     }
 
-    /// x W_ih + b: the input part of the gates, for one step or (rows
-    /// stacked) a whole sequence in one matrix product.
+    /// x W_ih + b: the input part of the gates, for every step of a
+    /// sequence (rows stacked) in one matrix product.
     fn input_gates(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(x.matmul(self.w_ih.as_tensor())?
-            .broadcast_add(self.b.as_tensor())?)
+        crate::fused::linear(x, self.w_ih.as_tensor(), self.b.as_tensor(), None)
     }
 
-    /// One step: gates i, f, g, o as PyTorch orders them.
-    fn step(&self, x: &Tensor, s: &LstmState) -> Result<LstmState> {
-        self.step_from_input_gates(&self.input_gates(x)?, s)
-    }
-
-    fn step_from_input_gates(&self, xg: &Tensor, s: &LstmState) -> Result<LstmState> {
-        let gates = xg.add(&s.h.matmul(self.w_hh.as_tensor())?)?;
-        let hs = self.hidden;
-        let i = candle_nn::ops::sigmoid(&gates.narrow(1, 0, hs)?)?;
-        let f = candle_nn::ops::sigmoid(&gates.narrow(1, hs, hs)?)?;
-        let g = gates.narrow(1, 2 * hs, hs)?.tanh()?;
-        let o = candle_nn::ops::sigmoid(&gates.narrow(1, 3 * hs, hs)?)?;
-        let c = f.mul(&s.c)?.add(&i.mul(&g)?)?;
-        let h = o.mul(&c.tanh()?)?;
-        Ok(LstmState { h, c })
+    /// Steps [T, B, in] from `s`, zeroing the state before step t where
+    /// `keep[t]` is 0: (h_t for every step as [T·B, H] time-major, the
+    /// state after the last step).
+    fn run(&self, x: &Tensor, s: &LstmState, keep: &Tensor) -> Result<(Tensor, LstmState)> {
+        let (steps, b, d) = x.dims3()?;
+        if steps == 0 {
+            return Err(RlError::invalid("x", "a sequence needs at least one step"));
+        }
+        let xg =
+            self.input_gates(&x.reshape((steps * b, d))?)?
+                .reshape((steps, b, 4 * self.hidden))?;
+        let (h, c) = crate::lstm_op::lstm_sequence(&xg, self.w_hh.as_tensor(), &s.h, &s.c, keep)?;
+        let last = LstmState {
+            h: h.get(steps - 1)?,
+            c: c.get(steps - 1)?,
+        };
+        Ok((h.reshape((steps * b, self.hidden))?, last))
     }
 }
 
@@ -251,9 +252,9 @@ impl Net {
     fn head(&self, mut x: Tensor) -> Result<Tensor> {
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
-            // x W, then bias and ELU (none after the last layer) fused.
+            // x W + b and ELU (none after the last layer) in one op.
             let alpha = (i != last).then_some(1.0);
-            x = crate::fused::bias_act(&x.matmul(l.w.as_tensor())?, l.b.as_tensor(), alpha)?;
+            x = crate::fused::linear(&x, l.w.as_tensor(), l.b.as_tensor(), alpha)?;
         }
         Ok(x)
     }
@@ -268,8 +269,10 @@ impl Net {
         match (&self.lstm, state) {
             (None, _) => Ok((self.head(x.clone())?, None)),
             (Some(l), Some(s)) => {
-                let s = l.step(x, s)?;
-                Ok((self.head(s.h.clone())?, Some(s)))
+                let (b, d) = x.dims2()?;
+                let keep = Tensor::ones((1, b), x.dtype(), x.device())?;
+                let (h, s) = l.run(&x.reshape((1, b, d))?, s, &keep)?;
+                Ok((self.head(h)?, Some(s)))
             }
             (Some(_), None) => Err(RlError::invalid(
                 "state",
@@ -285,20 +288,7 @@ impl Net {
             let (t, b, d) = x.dims3()?;
             return self.head(x.reshape((t * b, d))?);
         };
-        let (steps, b, d) = x.dims3()?;
-        // The input projection of every step in one product; only the
-        // recurrent part runs step by step.
-        let xg = l
-            .input_gates(&x.reshape((steps * b, d))?)?
-            .reshape((steps, b, 4 * l.hidden))?;
-        let mut s = state.clone();
-        let mut hs = Vec::with_capacity(steps);
-        for t in 0..steps {
-            s = s.masked(&keep.get(t)?)?;
-            s = l.step_from_input_gates(&xg.get(t)?, &s)?;
-            hs.push(s.h.clone());
-        }
-        self.head(Tensor::cat(&hs, 0)?)
+        self.head(l.run(x, state, keep)?.0)
     }
 
     /// The trainable parameters, in a fixed order, named under `prefix`.
