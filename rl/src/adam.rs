@@ -5,9 +5,8 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Tensor};
 
 use crate::cpu::{Elem, cpu_storage, slice};
-use crate::float::Float;
-
 use crate::error::Result;
+use crate::float::Float;
 use crate::nets::Param;
 
 /// Adam over a fixed list of parameters.

@@ -55,7 +55,7 @@ pub(crate) fn slice<'a, T: WithDType>(
     }
 }
 
-/// The CPU storage of `t` (held read-locked by the guard).
+/// The CPU storage behind a read guard from `Tensor::storage_and_layout`.
 pub(crate) fn cpu_storage<'a>(
     guard: &'a candle_core::StorageRef<'_>,
     what: &str,

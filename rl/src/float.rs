@@ -5,11 +5,12 @@
 //! libm: glibc's `tanhf` (through `expm1f`) took a fifth of the LSTM
 //! update's time, one call per element. These are plain arithmetic and
 //! bit operations, so loops over them vectorise. `exp` is Cephes' `expf`
-//! polynomial after range reduction (relative error ≤ 2 ulp over the
-//! range that does not overflow); `tanh` uses its odd Taylor series below
-//! |x| = 1/4, where 1 − 2/(1 + e²ˣ) would lose digits, so its relative
-//! error stays below 1e-6 everywhere. f64 (used by the gradient checks)
-//! keeps the standard library's functions.
+//! polynomial after range reduction; `tanh` uses its odd Taylor series
+//! below |x| = 1/4, where 1 − 2/(1 + e²ˣ) would lose digits. Largest
+//! relative errors against f64 over the normal range: exp 8e-8 (under one
+//! ulp), sigmoid 1.5e-7, tanh 5e-7 (the test allows 3e-7, 1e-6, 1e-6).
+//! f64 (used by the gradient checks) keeps the standard library's
+//! functions.
 //!
 //! [`with_avx2!`] compiles a kernel twice, for baseline x86-64 and for
 //! AVX2 + FMA, and picks at run time: the kernels' loops then run 8 lanes
