@@ -8,13 +8,10 @@ use crate::float::Float;
 
 /// The element types the ops run on.
 pub(crate) trait Elem: Float + WithDType + 'static {
-    /// A tensor of `shape` owning `v` (no copy), outside the autograd graph.
-    fn tensor(v: Vec<Self>, shape: impl Into<candle_core::Shape>) -> Tensor;
     /// Wraps `v` as candle storage.
     fn storage(v: Vec<Self>) -> CpuStorage;
-}
 
-impl Elem for f32 {
+    /// A tensor of `shape` owning `v` (no copy), outside the autograd graph.
     fn tensor(v: Vec<Self>, shape: impl Into<candle_core::Shape>) -> Tensor {
         Tensor::from_storage(
             Storage::Cpu(Self::storage(v)),
@@ -23,20 +20,15 @@ impl Elem for f32 {
             false,
         )
     }
+}
+
+impl Elem for f32 {
     fn storage(v: Vec<Self>) -> CpuStorage {
         CpuStorage::F32(v)
     }
 }
 
 impl Elem for f64 {
-    fn tensor(v: Vec<Self>, shape: impl Into<candle_core::Shape>) -> Tensor {
-        Tensor::from_storage(
-            Storage::Cpu(Self::storage(v)),
-            shape,
-            candle_core::op::BackpropOp::none(),
-            false,
-        )
-    }
     fn storage(v: Vec<Self>) -> CpuStorage {
         CpuStorage::F64(v)
     }
