@@ -3,6 +3,15 @@
 //! Cells keep their numbers (a mean ± s.d. stays two numbers), so the CSV
 //! is machine-readable (`x_mean`, `x_sd` columns) while LaTeX prints
 //! `$0.592{\pm}0.031$` in the paper's own style (`tabular` with `\hline`).
+//!
+//! The paper's appendix tables need a little more than a grid: significance
+//! stars as superscripts (Table appd1), the s.d. on a line of its own (Table
+//! appd2), the proposed condition's label in bold, an italic summary row
+//! ("Full vs. baseline") and footnote rows under the closing rule. Those are
+//! [`Cell::Marked`], [`Cell::Percent`], [`SdLayout`], [`RowStyle`] and
+//! [`Table::notes`]; p-values the stars stand for stay in CSV-only columns.
+
+use std::collections::BTreeMap;
 
 use serde::Serialize;
 
@@ -20,8 +29,38 @@ pub enum Cell {
     Number(f64),
     /// Mean ± s.d. across seeds.
     MeanSd(MeanSd),
+    /// A percentage: one decimal in LaTeX as the paper prints them
+    /// (`$-6.8\%$`), three in CSV.
+    Percent(f64),
+    /// A value with a LaTeX superscript, e.g. significance stars
+    /// (`$0.4222^{*}$`); CSV writes the value alone.
+    Marked {
+        /// The value.
+        value: Box<Cell>,
+        /// The superscript (printed only when not empty).
+        mark: String,
+    },
     /// Nothing to report (no episode qualified).
     Missing,
+}
+
+impl Cell {
+    /// The value a cell is compared and written by: a marked cell's value.
+    fn inner(&self) -> &Cell {
+        match self {
+            Cell::Marked { value, .. } => value.inner(),
+            c => c,
+        }
+    }
+
+    /// `value` with significance stars for `p` (none above 0.05).
+    pub fn starred(value: Cell, p: Option<f64>) -> Cell {
+        let mark = p.map(crate::ttest::stars).unwrap_or_default();
+        Cell::Marked {
+            value: Box::new(value),
+            mark: mark.to_string(),
+        }
+    }
 }
 
 /// A column: its CSV name, its LaTeX heading, and digits for numbers.
@@ -41,6 +80,32 @@ pub struct Column {
     /// Rows compared for "best" are those equal in every grouping column
     /// (e.g. the commanded speed).
     pub grouping: bool,
+    /// Written to CSV only (the p-values behind LaTeX's stars).
+    pub csv_only: bool,
+    /// Where LaTeX prints a mean ± s.d. cell's s.d.
+    pub sd_layout: SdLayout,
+}
+
+/// Where LaTeX prints the s.d. of a mean ± s.d. cell (CSV always has both).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub enum SdLayout {
+    /// `$0.592{\pm}0.031$`.
+    #[default]
+    Inline,
+    /// On a second line under the row, `${\pm}0.031$` (Table appd2).
+    Below,
+    /// The mean alone (Table appd1 prints means with stars).
+    Hidden,
+}
+
+/// How LaTeX sets a row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum RowStyle {
+    /// The proposed condition: its label in bold.
+    Highlight,
+    /// A derived row ("Full vs. baseline"): every cell in italics, and not
+    /// a candidate for a column's best value.
+    Summary,
 }
 
 /// Which end of a column is best.
@@ -62,6 +127,24 @@ impl Column {
             mean_sd: false,
             best: None,
             grouping: false,
+            csv_only: false,
+            sd_layout: SdLayout::Inline,
+        }
+    }
+
+    /// Only in the CSV form (LaTeX shows it otherwise, e.g. as stars).
+    pub fn csv_only(self) -> Column {
+        Column {
+            csv_only: true,
+            ..self
+        }
+    }
+
+    /// Print the s.d. of this column's cells as `layout` says in LaTeX.
+    pub fn sd(self, layout: SdLayout) -> Column {
+        Column {
+            sd_layout: layout,
+            ..self
         }
     }
 
@@ -99,7 +182,7 @@ impl Column {
 }
 
 /// A table: a caption, columns and rows of cells.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Table {
     /// Short name (`summary`).
     pub name: String,
@@ -109,6 +192,11 @@ pub struct Table {
     pub columns: Vec<Column>,
     /// Rows, each with one cell per column.
     pub rows: Vec<Vec<Cell>>,
+    /// LaTeX styles of some rows, by row index.
+    pub styles: BTreeMap<usize, RowStyle>,
+    /// Footnotes under the closing rule, as LaTeX (e.g. what the stars
+    /// mean); not in the CSV.
+    pub notes: Vec<String>,
 }
 
 fn csv_field(s: &str) -> String {
@@ -129,7 +217,10 @@ fn fixed(x: f64, digits: usize) -> String {
     }
 }
 
+/// Text as LaTeX: special characters escaped, and "vs. " with the
+/// inter-word space the paper writes after it (`vs.\ `).
 fn latex_escape(s: &str) -> String {
+    let s = s.replace("vs. ", "vs.\u{0} ");
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
@@ -140,6 +231,7 @@ fn latex_escape(s: &str) -> String {
             '~' => out.push_str("\\textasciitilde{}"),
             '^' => out.push_str("\\textasciicircum{}"),
             '\\' => out.push_str("\\textbackslash{}"),
+            '\u{0}' => out.push('\\'),
             _ => out.push(c),
         }
     }
@@ -153,11 +245,12 @@ impl Table {
             || self
                 .rows
                 .iter()
-                .any(|r| matches!(r.get(i), Some(Cell::MeanSd(_))))
+                .any(|r| matches!(r.get(i).map(Cell::inner), Some(Cell::MeanSd(_))))
     }
 
     /// CSV: a header row, then one line per row; a mean ± s.d. column
-    /// becomes two, an empty cell is empty.
+    /// becomes two, an empty cell is empty. Marks and LaTeX styles are not
+    /// data and are left out; CSV-only columns are in.
     pub fn to_csv(&self) -> String {
         let mut header = Vec::new();
         for (i, c) in self.columns.iter().enumerate() {
@@ -173,28 +266,20 @@ impl Table {
             let mut cells = Vec::new();
             for (i, c) in self.columns.iter().enumerate() {
                 let pair = self.is_mean_sd(i);
-                match row.get(i).unwrap_or(&Cell::Missing) {
+                let cell = row.get(i).map_or(&Cell::Missing, Cell::inner);
+                match cell {
                     Cell::Text(s) => cells.push(csv_field(s)),
                     Cell::Count(n) => cells.push(n.to_string()),
                     Cell::Number(x) => cells.push(fixed(*x, c.digits + 2)),
+                    Cell::Percent(x) => cells.push(fixed(*x, 3)),
                     Cell::MeanSd(m) => {
                         cells.push(fixed(m.mean, c.digits + 2));
                         cells.push(fixed(m.sd, c.digits + 2));
                     }
-                    Cell::Missing => {
-                        cells.push(String::new());
-                        if pair {
-                            cells.push(String::new());
-                        }
-                    }
+                    Cell::Missing | Cell::Marked { .. } => cells.push(String::new()),
                 }
-                if pair
-                    && !matches!(
-                        row.get(i),
-                        Some(Cell::MeanSd(_)) | None | Some(Cell::Missing)
-                    )
-                {
-                    // A plain value in a mean ± s.d. column has no s.d.
+                if pair && !matches!(cell, Cell::MeanSd(_)) {
+                    // A plain value (or none) in a mean ± s.d. column has no s.d.
                     cells.push(String::new());
                 }
             }
@@ -206,9 +291,10 @@ impl Table {
 
     /// (row, column) of each best value: per column with a [`Best`], the
     /// extreme mean within each group of rows equal in the grouping
-    /// columns; ties are all bold, and a group of one row has no best.
+    /// columns; ties are all bold, a group of one row has no best, and
+    /// summary rows do not compete.
     fn best_cells(&self) -> Vec<(usize, usize)> {
-        let value = |c: &Cell| match c {
+        let value = |c: &Cell| match c.inner() {
             Cell::Number(x) => Some(*x),
             Cell::MeanSd(m) => Some(m.mean),
             _ => None,
@@ -225,9 +311,11 @@ impl Table {
         let mut out = Vec::new();
         for (i, col) in self.columns.iter().enumerate() {
             let Some(best) = col.best else { continue };
-            let mut groups: std::collections::BTreeMap<String, Vec<(usize, f64)>> =
-                std::collections::BTreeMap::new();
+            let mut groups: BTreeMap<String, Vec<(usize, f64)>> = BTreeMap::new();
             for (r, row) in self.rows.iter().enumerate() {
+                if self.styles.get(&r) == Some(&RowStyle::Summary) {
+                    continue;
+                }
                 // Compared as printed, so a tie in the last digit is a tie.
                 if let Some(v) = row.get(i).and_then(value).filter(|v| v.is_finite()) {
                     let shown: f64 = fixed(v, col.digits).parse().unwrap_or(v);
@@ -246,17 +334,64 @@ impl Table {
         out
     }
 
+    /// One cell's LaTeX on the row's first line.
+    fn latex_cell(cell: &Cell, column: &Column, bold: bool) -> String {
+        let digits = column.digits;
+        let math = |body: String| {
+            if bold {
+                format!("\\mathbf{{{body}}}")
+            } else {
+                body
+            }
+        };
+        match cell {
+            Cell::Text(s) if bold => format!("\\textbf{{{}}}", latex_escape(s)),
+            Cell::Text(s) => latex_escape(s),
+            Cell::Count(n) => n.to_string(),
+            Cell::Number(x) if bold => format!("\\textbf{{{}}}", fixed(*x, digits)),
+            Cell::Number(x) => fixed(*x, digits),
+            Cell::Percent(x) => format!("${}\\%$", fixed(*x, 1)),
+            Cell::MeanSd(m) => {
+                let mean = fixed(m.mean, digits);
+                match column.sd_layout {
+                    SdLayout::Inline => {
+                        format!(
+                            "${}$",
+                            math(format!("{mean}{{\\pm}}{}", fixed(m.sd, digits)))
+                        )
+                    }
+                    SdLayout::Below | SdLayout::Hidden => format!("${}$", math(mean)),
+                }
+            }
+            Cell::Marked { value, mark } => {
+                let inner = Self::latex_cell(value, column, bold);
+                if mark.is_empty() {
+                    inner
+                } else if let Some(body) = inner.strip_prefix('$').and_then(|b| b.strip_suffix('$'))
+                {
+                    format!("${body}^{{{mark}}}$")
+                } else {
+                    format!("{inner}$^{{{mark}}}$")
+                }
+            }
+            Cell::Missing => "--".into(),
+        }
+    }
+
     /// A LaTeX `table` with a `tabular` in the paper's style: `\hline`
-    /// rules, `$m{\pm}s$` cells, the best of each group in bold.
+    /// rules, `$m{\pm}s$` cells, the best of each group in bold, row
+    /// styles, and the notes as `\multicolumn` rows under the last rule.
     pub fn to_latex(&self) -> String {
-        let align: String = self
-            .columns
+        let shown: Vec<usize> = (0..self.columns.len())
+            .filter(|&i| !self.columns[i].csv_only)
+            .collect();
+        let align: String = shown
             .iter()
             .enumerate()
-            .map(|(i, _)| if i == 0 { 'l' } else { 'c' })
+            .map(|(k, _)| if k == 0 { 'l' } else { 'c' })
             .collect();
         let mut out = String::new();
-        out += "\\begin{table}[t]\n\\centering\n";
+        out += "\\begin{table}[!t]\n\\footnotesize\n";
         out += &format!("\\caption{{{}}}\n", latex_escape(&self.caption));
         // A label takes underscores as they are; anything else odd becomes '-'.
         let label: String = self
@@ -270,40 +405,57 @@ impl Table {
                 }
             })
             .collect();
-        out += &format!("\\label{{tab:{label}}}\n");
+        out += &format!("\\label{{tab:{label}}}\n\\centering\n");
         out += &format!("\\begin{{tabular}}{{{align}}}\n\\hline\n");
-        let heads: Vec<String> = self.columns.iter().map(|c| c.heading.clone()).collect();
+        let heads: Vec<&str> = shown
+            .iter()
+            .map(|&i| self.columns[i].heading.as_str())
+            .collect();
         out += &heads.join(" & ");
         out += " \\\\\n\\hline\n";
         let best = self.best_cells();
+        let missing = Cell::Missing;
         for (r, row) in self.rows.iter().enumerate() {
-            let cells: Vec<String> = self
-                .columns
+            let style = self.styles.get(&r);
+            let cells: Vec<String> = shown
                 .iter()
-                .enumerate()
-                .map(|(i, c)| {
-                    let bold = best.contains(&(r, i));
-                    match row.get(i).unwrap_or(&Cell::Missing) {
-                        Cell::Text(s) => latex_escape(s),
-                        Cell::Count(n) => n.to_string(),
-                        Cell::Number(x) if bold => format!("\\textbf{{{}}}", fixed(*x, c.digits)),
-                        Cell::Number(x) => fixed(*x, c.digits),
-                        Cell::MeanSd(m) => {
-                            let (mean, sd) = (fixed(m.mean, c.digits), fixed(m.sd, c.digits));
-                            if bold {
-                                format!("$\\mathbf{{{mean}{{\\pm}}{sd}}}$")
-                            } else {
-                                format!("${mean}{{\\pm}}{sd}$")
-                            }
-                        }
-                        Cell::Missing => "--".into(),
+                .map(|&i| {
+                    let cell = row.get(i).unwrap_or(&missing);
+                    let bold = best.contains(&(r, i))
+                        || (style == Some(&RowStyle::Highlight) && matches!(cell, Cell::Text(_)));
+                    let tex = Self::latex_cell(cell, &self.columns[i], bold);
+                    if style == Some(&RowStyle::Summary) && !tex.is_empty() {
+                        format!("\\textit{{{tex}}}")
+                    } else {
+                        tex
                     }
                 })
                 .collect();
             out += &cells.join(" & ");
             out += " \\\\\n";
+            // The s.d. line of columns that print it below.
+            let below: Vec<String> = shown
+                .iter()
+                .map(|&i| match row.get(i).map(Cell::inner) {
+                    Some(Cell::MeanSd(m)) if self.columns[i].sd_layout == SdLayout::Below => {
+                        format!("${{\\pm}}{}$", fixed(m.sd, self.columns[i].digits))
+                    }
+                    _ => String::new(),
+                })
+                .collect();
+            if below.iter().any(|c| !c.is_empty()) {
+                out += &below.join(" & ");
+                out += " \\\\\n";
+            }
         }
-        out += "\\hline\n\\end{tabular}\n\\end{table}\n";
+        out += "\\hline\n";
+        for note in &self.notes {
+            out += &format!(
+                "\\multicolumn{{{}}}{{l}}{{\\footnotesize {note}}} \\\\\n",
+                shown.len()
+            );
+        }
+        out += "\\end{tabular}\n\\end{table}\n";
         out
     }
 }
@@ -336,6 +488,7 @@ mod tests {
                     Cell::Missing,
                 ],
             ],
+            ..Default::default()
         }
     }
 
@@ -418,6 +571,7 @@ mod tests {
                     Cell::Number(0.8),
                 ],
             ],
+            ..Default::default()
         };
         let tex = t.to_latex();
         // Per speed: B's CoT at 0.5 m/s, A's at 1.0 m/s; survival ties at 0.5 are both bold.
@@ -436,5 +590,211 @@ mod tests {
         assert!(tex.contains("B & 1.0 & $0.52{\\pm}0.01$ & 0.80"), "{tex}");
         // CSV is unchanged by emphasis.
         assert!(!t.to_csv().contains("textbf"));
+    }
+
+    /// The paper's Table appd1 from its own numbers (s.d.s are not printed
+    /// there, so any will do).
+    fn appd1() -> Table {
+        let speeds = ["0.5", "1.0", "1.5", "2.0"];
+        let mut columns = vec![Column::new("condition", "Condition", 0)];
+        for v in speeds {
+            columns.push(
+                Column::mean_sd(&format!("cot_{v}"), &format!("{v}~m/s"), 4)
+                    .lower_is_better()
+                    .sd(SdLayout::Hidden),
+            );
+            columns.push(Column::new(&format!("p_{v}"), "", 4).csv_only());
+        }
+        let data: [(&str, [(f64, &str); 4]); 5] = [
+            (
+                "Flat (baseline)",
+                [(0.4463, ""), (0.4487, ""), (0.5017, ""), (0.5791, "")],
+            ),
+            (
+                "Flat + VB",
+                [(0.4508, ""), (0.4491, ""), (0.4861, ""), (0.5579, "")],
+            ),
+            (
+                "Flat + VB + PW",
+                [(0.4260, ""), (0.4222, "*"), (0.4553, "*"), (0.5103, "**")],
+            ),
+            (
+                "Slope + VB",
+                [(0.4404, ""), (0.4392, ""), (0.4765, ""), (0.5339, "*")],
+            ),
+            (
+                "Slope + VB + PW",
+                [
+                    (0.4161, "***"),
+                    (0.4051, "***"),
+                    (0.4356, "**"),
+                    (0.4910, "***"),
+                ],
+            ),
+        ];
+        let p_of = |mark: &str| match mark {
+            "***" => 0.0005,
+            "**" => 0.005,
+            "*" => 0.02,
+            _ => 0.2,
+        };
+        let mut rows: Vec<Vec<Cell>> = data
+            .iter()
+            .map(|(label, cells)| {
+                let mut row = vec![Cell::Text(label.to_string())];
+                for (mean, mark) in cells {
+                    row.push(Cell::starred(
+                        Cell::MeanSd(MeanSd {
+                            mean: *mean,
+                            sd: 0.01,
+                        }),
+                        Some(p_of(mark)),
+                    ));
+                    row.push(Cell::Number(p_of(mark)));
+                }
+                row
+            })
+            .collect();
+        let mut summary = vec![Cell::Text("Full vs. baseline".into())];
+        for k in 0..4 {
+            let (b, f) = (data[0].1[k].0, data[4].1[k].0);
+            summary.push(Cell::Percent(100.0 * (f - b) / b));
+            summary.push(Cell::Missing);
+        }
+        rows.push(summary);
+        Table {
+            name: "appd1".into(),
+            caption: "Cost of Transport, Sagittal Task (Mean ± S.D., 5 Seeds)".into(),
+            columns,
+            rows,
+            styles: BTreeMap::from([(4, RowStyle::Highlight), (5, RowStyle::Summary)]),
+            notes: vec![
+                "$^{*}p<0.05$, $^{**}p<0.01$, $^{***}p<0.001$ (paired $t$-test vs.\\ baseline)."
+                    .into(),
+            ],
+        }
+    }
+
+    fn tabular(tex: &str) -> &str {
+        let a = tex.find("\\begin{tabular}").unwrap();
+        let b = tex.find("\\end{tabular}").unwrap() + "\\end{tabular}".len();
+        &tex[a..b]
+    }
+
+    #[test]
+    fn appd1_renders_as_the_paper_prints_it() {
+        let t = appd1();
+        let golden = include_str!("../tests/golden/appd1_tabular.tex");
+        assert_eq!(format!("{}\n", tabular(&t.to_latex())), golden);
+        // The CSV keeps the s.d.s and the p-values behind the stars, and
+        // the summary row's percentages.
+        let csv = t.to_csv();
+        let mut lines = csv.lines();
+        assert_eq!(
+            lines.next(),
+            Some(
+                "condition,cot_0.5_mean,cot_0.5_sd,p_0.5,cot_1.0_mean,cot_1.0_sd,p_1.0,\
+                 cot_1.5_mean,cot_1.5_sd,p_1.5,cot_2.0_mean,cot_2.0_sd,p_2.0"
+            )
+        );
+        assert_eq!(
+            lines.nth(2),
+            Some(
+                "Flat + VB + PW,0.426000,0.010000,0.200000,0.422200,0.010000,0.020000,\
+                 0.455300,0.010000,0.020000,0.510300,0.010000,0.005000"
+            )
+        );
+        assert_eq!(
+            lines.nth(2),
+            Some("Full vs. baseline,-6.767,,,-9.717,,,-13.175,,,-15.213,,")
+        );
+        assert!(!csv.contains("textit") && !csv.contains('*'));
+    }
+
+    #[test]
+    fn appd2_renders_the_sd_on_a_second_line_as_the_paper_does() {
+        let heads = [
+            "$1.0\\,\\mathrm{CoT}^{+}$",
+            "$1.0\\,\\mathrm{CoT}^{-}$",
+            "$2.0\\,\\mathrm{CoT}^{+}$",
+            "$2.0\\,\\mathrm{CoT}^{-}$",
+        ];
+        let mut columns = vec![Column::new("condition", "Condition", 0)];
+        for (k, h) in heads.iter().enumerate() {
+            let c = Column::mean_sd(&format!("c{k}"), h, 4).sd(SdLayout::Below);
+            // The paper bolds the best CoT⁺ only.
+            columns.push(if k % 2 == 0 { c.lower_is_better() } else { c });
+        }
+        let data: [(&str, [(f64, f64); 4]); 5] = [
+            (
+                "Flat (baseline)",
+                [
+                    (0.3274, 0.0065),
+                    (0.1213, 0.0053),
+                    (0.4229, 0.0205),
+                    (0.1562, 0.0095),
+                ],
+            ),
+            (
+                "Flat + VB",
+                [
+                    (0.3250, 0.0083),
+                    (0.1241, 0.0031),
+                    (0.4022, 0.0202),
+                    (0.1557, 0.0099),
+                ],
+            ),
+            (
+                "Flat + VB + PW",
+                [
+                    (0.3003, 0.0152),
+                    (0.1219, 0.0029),
+                    (0.3642, 0.0143),
+                    (0.1461, 0.0037),
+                ],
+            ),
+            (
+                "Slope + VB",
+                [
+                    (0.3158, 0.0074),
+                    (0.1234, 0.0053),
+                    (0.3840, 0.0090),
+                    (0.1499, 0.0020),
+                ],
+            ),
+            (
+                "Slope + VB + PW",
+                [
+                    (0.2837, 0.0029),
+                    (0.1214, 0.0068),
+                    (0.3454, 0.0076),
+                    (0.1456, 0.0066),
+                ],
+            ),
+        ];
+        let rows = data
+            .iter()
+            .map(|(label, cells)| {
+                let mut row = vec![Cell::Text(label.to_string())];
+                row.extend(
+                    cells
+                        .iter()
+                        .map(|&(mean, sd)| Cell::MeanSd(MeanSd { mean, sd })),
+                );
+                row
+            })
+            .collect();
+        let t = Table {
+            name: "appd2".into(),
+            caption: String::new(),
+            columns,
+            rows,
+            styles: BTreeMap::from([(4, RowStyle::Highlight)]),
+            notes: vec![
+                "Commanded speeds in m/s. VB: velocity band; PW: positive-work penalty.".into(),
+            ],
+        };
+        let golden = include_str!("../tests/golden/appd2_tabular.tex");
+        assert_eq!(format!("{}\n", tabular(&t.to_latex())), golden);
     }
 }

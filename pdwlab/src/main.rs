@@ -205,7 +205,9 @@ enum Command {
         /// Study id.
         #[arg(long)]
         study: i64,
-        /// Table: summary, cot_vs_baseline, speed_matched, emergence or emergence_vs_baseline.
+        /// Table: one of the names `GET /api/studies/ID/tables` lists (appd1, appd2, summary,
+        /// cot_vs_baseline, speed_matched, tilt_sweep, joint_phase, work_share, omni_direction,
+        /// omni_forward, factorial, push_recovery, emergence, emergence_vs_baseline).
         #[arg(long)]
         table: String,
         /// csv or latex.

@@ -90,6 +90,8 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         ("summary", "csv"),
         ("summary", "latex"),
         ("cot_vs_baseline", "csv"),
+        ("appd1", "latex"),
+        ("appd2", "csv"),
         ("speed_matched", "csv"),
         ("emergence", "csv"),
         ("emergence_vs_baseline", "latex"),

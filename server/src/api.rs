@@ -423,6 +423,7 @@ struct StudyRecords {
     curves: Vec<(String, u64, u64, analysis::emergence::Curve)>,
     tilts: std::collections::BTreeMap<String, f64>,
     factors: std::collections::BTreeMap<String, (bool, bool)>,
+    full: Option<String>,
 }
 
 impl StudyRecords {
@@ -447,11 +448,19 @@ impl StudyRecords {
                 (cid.clone(), (curriculum, c.amp))
             })
             .collect();
+        // The full method: tilt, band and positive-work penalty together,
+        // other than the baseline (the first condition).
+        let full = conditions
+            .iter()
+            .skip(1)
+            .find(|(_, c)| c.tilt && c.velocity_band && c.positive_work)
+            .map(|(cid, _)| cid.clone());
         Ok(StudyRecords {
             episodes,
             curves,
             tilts,
             factors,
+            full,
         })
     }
 
@@ -461,6 +470,7 @@ impl StudyRecords {
             curves: &self.curves,
             tilts: &self.tilts,
             factors: &self.factors,
+            full: self.full.as_deref(),
         }
     }
 }

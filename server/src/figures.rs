@@ -1174,6 +1174,7 @@ mod tests {
             curves: &[],
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
+            full: None,
         };
         for (name, _) in FIGURES {
             let svg = render(name, &labels(), &none).unwrap().unwrap();

@@ -6,9 +6,10 @@
 
 use std::collections::BTreeMap;
 
+use analysis::bootstrap;
 use analysis::describe::{mean_sd, percent_change};
 use analysis::emergence::{self, CRITERIA, Curve};
-use analysis::report::{Cell, Column, Table};
+use analysis::report::{Cell, Column, RowStyle, SdLayout, Table};
 use analysis::speed;
 use analysis::ttest::{self, Alternative};
 use serde_json::Value;
@@ -37,6 +38,10 @@ pub struct Inputs<'a> {
     pub tilts: &'a BTreeMap<String, f64>,
     /// Per condition its 2 × 2 factors: (PDW-inspired curriculum, AMP).
     pub factors: &'a BTreeMap<String, (bool, bool)>,
+    /// The full method's condition (tilt, band and positive-work penalty
+    /// together), which Tables appd1 and appd2 set in bold and appd1
+    /// compares with the baseline; None when the study has none.
+    pub full: Option<&'a str>,
 }
 
 /// Whether table `name` reads the training curves.
@@ -45,7 +50,18 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 12] = [
+pub const TABLES: [(&str, &str); 14] = [
+    (
+        "appd1",
+        "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
+         the CSV), significance stars of a two-sided paired t-test over seeds against the \
+         first (baseline) condition, and the full method's reduction",
+    ),
+    (
+        "appd2",
+        "Table appd2: CoT⁺ and CoT⁻ per condition and commanded speed (mean ± s.d. across \
+         seeds, the s.d. on a second line)",
+    ),
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
@@ -54,7 +70,8 @@ pub const TABLES: [(&str, &str); 12] = [
     (
         "cot_vs_baseline",
         "CoT of each condition against the first (baseline) condition at each commanded speed: \
-         reduction and paired t-test over seeds",
+         reduction, paired t-test over seeds, and a BCa bootstrap interval of the CoT \
+         difference over episodes paired by seed and episode",
     ),
     (
         "speed_matched",
@@ -170,6 +187,46 @@ fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
     out
 }
 
+/// Resamples of the episode bootstraps in the tables (scipy's default).
+pub const EPISODE_RESAMPLES: usize = 9999;
+
+/// Each fixed-speed episode's CoT: (condition, speed in mm/s) → (seed,
+/// episode) → CoT; episodes under 0.5 m have none.
+fn episode_cot(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), BTreeMap<(u64, i64), f64>> {
+    let mut out: BTreeMap<(String, i64), BTreeMap<(u64, i64), f64>> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == FIXED_SPEED) {
+        if let Some(cot) = field(&e.row.record, "cot") {
+            let speed_mm = (e.row.speed * 1000.0).round() as i64;
+            out.entry((e.condition.clone(), speed_mm))
+                .or_default()
+                .insert((e.seed, e.row.episode), cot);
+        }
+    }
+    out
+}
+
+/// The 95% BCa interval of mean(a − b) over the episodes both have. An
+/// evaluation episode's reset and command draws come from the run's seed
+/// and the episode's index alone, so equal (seed, episode) keys of two
+/// conditions are the same trial: the paired bootstrap of the differences.
+fn paired_episode_interval(
+    a: Option<&BTreeMap<(u64, i64), f64>>,
+    b: Option<&BTreeMap<(u64, i64), f64>>,
+) -> Option<bootstrap::Interval> {
+    let (a, b) = (a?, b?);
+    let (x, y): (Vec<f64>, Vec<f64>) = a
+        .iter()
+        .filter_map(|(k, v)| b.get(k).map(|w| (*v, *w)))
+        .unzip();
+    let settings = bootstrap::Settings {
+        method: bootstrap::Method::Bca,
+        resamples: EPISODE_RESAMPLES,
+        confidence: 0.95,
+        seed: 0,
+    };
+    bootstrap::paired_difference(&x, &y, &settings).ok()
+}
+
 /// A number cell, or missing for no (or a non-finite) value.
 fn number(v: Option<f64>) -> Cell {
     v.filter(|x| x.is_finite())
@@ -241,6 +298,7 @@ pub fn build(
                 ),
                 columns,
                 rows,
+                ..Default::default()
             })
         }
         "speed_matched" => {
@@ -294,6 +352,7 @@ pub fn build(
                 ),
                 columns,
                 rows,
+                ..Default::default()
             })
         }
         "cot_vs_baseline" => {
@@ -307,7 +366,10 @@ pub fn build(
                 Column::new("t", "$t$", 2),
                 Column::new("p", "$p$", 4),
                 Column::new("significance", "", 0),
+                Column::new("diff_ci_low", "$\\Delta$ CI low", 4),
+                Column::new("diff_ci_high", "$\\Delta$ CI high", 4),
             ];
+            let per_episode = episode_cot(inputs.episodes);
             let mut rows = Vec::new();
             let Some((base_id, base_label)) = labels.first() else {
                 return Some(Table {
@@ -315,6 +377,7 @@ pub fn build(
                     caption: String::new(),
                     columns,
                     rows,
+                    ..Default::default()
                 });
             };
             for (id, label) in labels.iter().skip(1) {
@@ -339,6 +402,10 @@ pub fn build(
                     };
                     // One-sided: does the condition lower CoT (Sec. V-A)?
                     let test = ttest::paired(&cv, &bv, Alternative::Less, 0.95).ok();
+                    let interval = paired_episode_interval(
+                        per_episode.get(&(id.clone(), s)),
+                        per_episode.get(&(base_id.clone(), s)),
+                    );
                     rows.push(vec![
                         Cell::Text(label.clone()),
                         Cell::Number(s as f64 / 1000.0),
@@ -353,6 +420,8 @@ pub fn build(
                                 .map(|t| ttest::stars(t.p).to_string())
                                 .unwrap_or_default(),
                         ),
+                        number(interval.map(|i| i.low)),
+                        number(interval.map(|i| i.high)),
                     ]);
                 }
             }
@@ -361,12 +430,18 @@ pub fn build(
                 caption: format!(
                     "{study}: CoT reduction relative to {base_label} (paired over seeds; \
                      one-sided paired t-test, H1: lower CoT; * p < 0.05, ** p < 0.01, \
-                     *** p < 0.001)"
+                     *** p < 0.001); Δ CI: 95% BCa bootstrap interval of the mean CoT \
+                     difference (condition − baseline) over episodes paired by seed and \
+                     episode, which share their reset draws ({EPISODE_RESAMPLES} resamples, \
+                     seed 0)"
                 ),
                 columns,
                 rows,
+                ..Default::default()
             })
         }
+        "appd1" => Some(appd1(study, labels, &groups, &speeds, inputs.full)),
+        "appd2" => Some(appd2(study, labels, &groups, &speeds, inputs.full)),
         "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
         "joint_phase" => Some(joint_phase(study, labels, inputs.episodes)),
         "work_share" => Some(work_share(study, labels, inputs.episodes)),
@@ -375,6 +450,161 @@ pub fn build(
         "omni_forward" => Some(omni_forward(study, labels, inputs.episodes)),
         "factorial" => Some(factorial(study, labels, inputs)),
         _ => None,
+    }
+}
+
+/// A commanded speed in mm/s as the paper heads its columns (`1.0`).
+fn speed_heading(mm: i64) -> String {
+    format!("{:.1}", mm as f64 / 1000.0)
+}
+
+/// The row styles of Tables appd1/appd2: the full method's label in bold.
+fn highlight_full(labels: &[(String, String)], full: Option<&str>) -> BTreeMap<usize, RowStyle> {
+    labels
+        .iter()
+        .position(|(id, _)| Some(id.as_str()) == full)
+        .map(|r| BTreeMap::from([(r, RowStyle::Highlight)]))
+        .unwrap_or_default()
+}
+
+/// Table appd1: CoT per condition (rows) and commanded speed (columns),
+/// the mean across seeds with stars of a two-sided paired t-test over the
+/// seeds both share against the first condition (App. D); the s.d. and the
+/// p-values are in the CSV. The last row is the full method's reduction,
+/// 100 (CoT_full − CoT_base) / CoT_base of the across-seed means.
+fn appd1(
+    study: &str,
+    labels: &[(String, String)],
+    groups: &BTreeMap<(String, i64), SeedMeans>,
+    speeds: &[i64],
+    full: Option<&str>,
+) -> Table {
+    let mut columns = vec![Column::new("condition", "Condition", 0)];
+    for &s in speeds {
+        let v = speed_heading(s);
+        columns.push(
+            Column::mean_sd(&format!("cot_{v}"), &format!("{v}~m/s"), 4)
+                .lower_is_better()
+                .sd(SdLayout::Hidden),
+        );
+        columns.push(Column::new(&format!("p_{v}"), "", 4).csv_only());
+    }
+    let base = labels.first().map(|(id, _)| id.as_str());
+    let mut rows = Vec::new();
+    for (id, label) in labels {
+        let mut row = vec![Cell::Text(label.clone())];
+        for &s in speeds {
+            let Some(g) = groups.get(&(id.clone(), s)) else {
+                row.extend([Cell::Missing, Cell::Missing]);
+                continue;
+            };
+            let cot: Vec<f64> = g.cot.values().copied().collect();
+            let p = base
+                .filter(|b| *b != id)
+                .and_then(|b| groups.get(&(b.to_string(), s)))
+                .and_then(|b| {
+                    let (c, b): (Vec<f64>, Vec<f64>) = g
+                        .cot
+                        .iter()
+                        .filter_map(|(seed, v)| b.cot.get(seed).map(|bv| (*v, *bv)))
+                        .unzip();
+                    ttest::paired(&c, &b, Alternative::TwoSided, 0.95).ok()
+                })
+                .map(|t| t.p)
+                .filter(|p| p.is_finite());
+            row.push(Cell::starred(ms(&cot), p));
+            row.push(number(p));
+        }
+        rows.push(row);
+    }
+    let mut styles = highlight_full(labels, full);
+    if let (Some(base), Some(full)) = (base, full.filter(|f| Some(*f) != base)) {
+        let mut summary = vec![Cell::Text("Full vs. baseline".into())];
+        for &s in speeds {
+            let m = |id: &str| {
+                groups
+                    .get(&(id.to_string(), s))
+                    .and_then(|g| mean(&g.cot.values().copied().collect::<Vec<_>>()))
+            };
+            let change = m(base)
+                .zip(m(full))
+                .and_then(|(b, f)| percent_change(b, f).ok());
+            summary.push(change.map_or(Cell::Missing, Cell::Percent));
+            summary.push(Cell::Missing);
+        }
+        styles.insert(rows.len(), RowStyle::Summary);
+        rows.push(summary);
+    }
+    let base_label = labels.first().map_or("", |(_, l)| l.as_str());
+    Table {
+        name: format!("{study}_appd1"),
+        caption: format!(
+            "{study}: cost of transport by commanded speed (Table appd1; mean across seeds, \
+             s.d. and p-values in the CSV; paired over seeds against {base_label})"
+        ),
+        columns,
+        rows,
+        styles,
+        notes: vec![
+            "$^{*}p<0.05$, $^{**}p<0.01$, $^{***}p<0.001$ (paired $t$-test vs.\\ baseline).".into(),
+        ],
+    }
+}
+
+/// Table appd2: CoT⁺ and CoT⁻ per condition and commanded speed, mean ±
+/// s.d. across seeds with the s.d. on a second line; the best CoT⁺ of each
+/// speed in bold (App. D).
+fn appd2(
+    study: &str,
+    labels: &[(String, String)],
+    groups: &BTreeMap<(String, i64), SeedMeans>,
+    speeds: &[i64],
+    full: Option<&str>,
+) -> Table {
+    let mut columns = vec![Column::new("condition", "Condition", 0)];
+    for &s in speeds {
+        let v = speed_heading(s);
+        columns.push(
+            Column::mean_sd(
+                &format!("cot_pos_{v}"),
+                &format!("${v}\\,\\mathrm{{CoT}}^{{+}}$"),
+                4,
+            )
+            .lower_is_better()
+            .sd(SdLayout::Below),
+        );
+        columns.push(
+            Column::mean_sd(
+                &format!("cot_neg_{v}"),
+                &format!("${v}\\,\\mathrm{{CoT}}^{{-}}$"),
+                4,
+            )
+            .sd(SdLayout::Below),
+        );
+    }
+    let rows = labels
+        .iter()
+        .map(|(id, label)| {
+            let mut row = vec![Cell::Text(label.clone())];
+            for &s in speeds {
+                match groups.get(&(id.clone(), s)) {
+                    Some(g) => row.extend([ms(&g.cot_pos), ms(&g.cot_neg)]),
+                    None => row.extend([Cell::Missing, Cell::Missing]),
+                }
+            }
+            row
+        })
+        .collect();
+    Table {
+        name: format!("{study}_appd2"),
+        caption: format!(
+            "{study}: mechanical-work decomposition CoT± by commanded speed (Table appd2; mean ± \
+             s.d. across seeds)"
+        ),
+        columns,
+        rows,
+        styles: highlight_full(labels, full),
+        notes: vec!["Commanded speeds in m/s.".into()],
     }
 }
 
@@ -481,6 +711,7 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
         ),
         columns,
         rows,
+        ..Default::default()
     }
 }
 
@@ -564,6 +795,7 @@ fn omni_forward(study: &str, labels: &[(String, String)], episodes: &[StudyEpiso
             Column::mean_sd("stuck_pct", "Stuck rate [\\%]", 2).lower_is_better(),
         ],
         rows,
+        ..Default::default()
     }
 }
 
@@ -669,6 +901,7 @@ fn factorial(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table
         ),
         columns,
         rows,
+        ..Default::default()
     }
 }
 
@@ -709,6 +942,7 @@ fn push_recovery(study: &str, labels: &[(String, String)], episodes: &[StudyEpis
             Column::mean_sd("survival", "Survival", 3).higher_is_better(),
         ],
         rows,
+        ..Default::default()
     }
 }
 
@@ -755,6 +989,7 @@ fn tilt_sweep(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Tabl
         ),
         columns,
         rows,
+        ..Default::default()
     }
 }
 
@@ -826,6 +1061,7 @@ fn joint_phase(study: &str, labels: &[(String, String)], episodes: &[StudyEpisod
         ),
         columns,
         rows,
+        ..Default::default()
     }
 }
 
@@ -855,6 +1091,7 @@ fn work_share(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode
         ),
         columns,
         rows,
+        ..Default::default()
     }
 }
 
@@ -931,6 +1168,7 @@ fn build_emergence(
                 ),
                 columns,
                 rows,
+                ..Default::default()
             })
         }
         "emergence_vs_baseline" => {
@@ -978,6 +1216,7 @@ fn build_emergence(
                 ),
                 columns,
                 rows,
+                ..Default::default()
             })
         }
         _ => None,
@@ -1032,6 +1271,7 @@ mod tests {
                 curves: &[],
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
+                full: None,
             },
         )
         .unwrap();
@@ -1066,6 +1306,7 @@ mod tests {
                 curves: &[],
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
+                full: None,
             },
         )
         .unwrap();
@@ -1089,9 +1330,146 @@ mod tests {
                     curves: &[],
                     tilts: &BTreeMap::new(),
                     factors: &BTreeMap::new(),
+                    full: None,
                 }
             )
             .is_none()
+        );
+    }
+
+    fn inputs<'a>(eps: &'a [StudyEpisode], full: Option<&'a str>) -> Inputs<'a> {
+        static NONE: std::sync::LazyLock<BTreeMap<String, f64>> =
+            std::sync::LazyLock::new(BTreeMap::new);
+        static NO_FACTORS: std::sync::LazyLock<BTreeMap<String, (bool, bool)>> =
+            std::sync::LazyLock::new(BTreeMap::new);
+        Inputs {
+            episodes: eps,
+            curves: &[],
+            tilts: &NONE,
+            factors: &NO_FACTORS,
+            full,
+        }
+    }
+
+    #[test]
+    fn cot_vs_baseline_bootstraps_the_episode_differences_paired_by_seed_and_episode() {
+        let mut eps = Vec::new();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for seed in [1, 2] {
+            for i in 0..6 {
+                let base = 0.60 + 0.01 * i as f64 + 0.003 * seed as f64;
+                let new = base - 0.04 + 0.005 * ((i * 7 + seed as i64) % 3) as f64;
+                eps.push(ep("flat", seed, 1.0, i, base, false));
+                eps.push(ep("pdw", seed, 1.0, i, new, false));
+                a.push(new);
+                b.push(base);
+            }
+        }
+        // An episode only one condition has is not paired.
+        eps.push(ep("pdw", 3, 1.0, 0, 0.1, false));
+        let t = build("cot_vs_baseline", "forward", &labels(), &inputs(&eps, None)).unwrap();
+        let settings = bootstrap::Settings {
+            method: bootstrap::Method::Bca,
+            resamples: EPISODE_RESAMPLES,
+            confidence: 0.95,
+            seed: 0,
+        };
+        let want = bootstrap::paired_difference(&a, &b, &settings).unwrap();
+        let r = &t.rows[0];
+        assert_eq!(r[9], Cell::Number(want.low), "{r:?}");
+        assert_eq!(r[10], Cell::Number(want.high));
+        assert!(want.low < want.estimate && want.estimate < want.high && want.high < 0.0);
+        assert!(t.to_csv().starts_with(
+            "condition,speed,pairs,baseline_cot_mean,baseline_cot_sd,cot_mean,cot_sd,\
+             reduction_pct,t,p,significance,diff_ci_low,diff_ci_high\n"
+        ));
+    }
+
+    #[test]
+    fn appd1_stars_the_paired_test_and_appends_the_full_methods_reduction() {
+        let three = [
+            ("flat", "Flat (baseline)"),
+            ("vb", "Flat + VB"),
+            ("pdw", "Slope + VB + PW"),
+        ];
+        let labels: Vec<(String, String)> = three
+            .iter()
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .collect();
+        let mut eps = Vec::new();
+        // Per seed (1, 2, 3): the full method is clearly lower at 1.0 m/s,
+        // VB is not different; at 2.0 m/s only the baseline and VB exist.
+        for (seed, base, vb, full) in [
+            (1, 0.60, 0.61, 0.50),
+            (2, 0.62, 0.60, 0.53),
+            (3, 0.58, 0.59, 0.49),
+        ] {
+            eps.push(ep("flat", seed, 1.0, 0, base, false));
+            eps.push(ep("vb", seed, 1.0, 0, vb, false));
+            eps.push(ep("pdw", seed, 1.0, 0, full, false));
+            eps.push(ep("flat", seed, 2.0, 0, base + 0.1, false));
+            eps.push(ep("vb", seed, 2.0, 0, vb + 0.1, false));
+        }
+        let t = build("appd1", "forward", &labels, &inputs(&eps, Some("pdw"))).unwrap();
+        let p_full = ttest::paired(
+            &[0.50, 0.53, 0.49],
+            &[0.60, 0.62, 0.58],
+            Alternative::TwoSided,
+            0.95,
+        )
+        .unwrap()
+        .p;
+        assert!(p_full < 0.01 && p_full > 0.001, "{p_full}");
+        // Columns: condition, cot_1.0, p_1.0, cot_2.0, p_2.0.
+        let Cell::Marked { mark, .. } = &t.rows[2][1] else {
+            panic!("{:?}", t.rows[2])
+        };
+        assert_eq!(mark, "**");
+        assert_eq!(t.rows[2][2], Cell::Number(p_full));
+        // The baseline is not tested against itself; VB is not significant.
+        assert_eq!(t.rows[0][2], Cell::Missing);
+        let Cell::Marked { mark, .. } = &t.rows[1][1] else {
+            panic!()
+        };
+        assert_eq!(mark, "");
+        assert_eq!(t.rows[2][3], Cell::Missing);
+        // The summary row: 100 (0.5067 − 0.6) / 0.6 at 1.0 m/s, none at 2.0.
+        let Cell::Percent(change) = t.rows[3][1] else {
+            panic!("{:?}", t.rows[3])
+        };
+        assert!(
+            (change - 100.0 * (1.52 / 3.0 - 0.6) / 0.6).abs() < 1e-9,
+            "{change}"
+        );
+        assert_eq!(t.rows[3][3], Cell::Missing);
+        let tex = t.to_latex();
+        assert!(
+            tex.contains("\\textbf{Slope + VB + PW} & $\\mathbf{0.5067}^{**}$ & --"),
+            "{tex}"
+        );
+        assert!(
+            tex.contains("\\textit{Full vs.\\ baseline} & \\textit{$-15.6\\%$}"),
+            "{tex}"
+        );
+        assert!(tex.contains("Condition & 1.0~m/s & 2.0~m/s \\\\"), "{tex}");
+        assert!(tex.contains("\\multicolumn{3}{l}"), "{tex}");
+        // Without a full method there is no summary row and no bold label.
+        let t = build("appd1", "forward", &labels, &inputs(&eps, None)).unwrap();
+        assert_eq!(t.rows.len(), 3);
+        assert!(!t.to_latex().contains("textbf{Slope"));
+
+        let t = build("appd2", "forward", &labels, &inputs(&eps, Some("pdw"))).unwrap();
+        let tex = t.to_latex();
+        // ep() splits CoT 60/40 into CoT⁺/CoT⁻; the s.d. is on the next line;
+        // the tie at 2.0 m/s is bold twice.
+        assert!(tex.contains("Flat (baseline) & $0.3600$ & $0.2400$ & $\\mathbf{0.4200}$ & $0.2800$ \\\\\n & ${\\pm}0.0120$"), "{tex}");
+        assert!(
+            tex.contains("\\textbf{Slope + VB + PW} & $\\mathbf{0.3040}$ & $0.2027$ & -- & --"),
+            "{tex}"
+        );
+        assert!(
+            t.to_csv()
+                .starts_with("condition,cot_pos_1.0_mean,cot_pos_1.0_sd,cot_neg_1.0_mean")
         );
     }
 
@@ -1119,6 +1497,7 @@ mod tests {
             curves: &curves,
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
+            full: None,
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -1164,6 +1543,7 @@ mod tests {
             curves: &[],
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
+            full: None,
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -1209,6 +1589,7 @@ mod tests {
                 curves: &[],
                 tilts: &tilts,
                 factors: &BTreeMap::new(),
+                full: None,
             },
         )
         .unwrap();
@@ -1261,6 +1642,7 @@ mod tests {
             curves: &[],
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
+            full: None,
         };
         let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -1327,6 +1709,7 @@ mod tests {
                 curves: &[],
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
+                full: None,
             },
         )
         .unwrap();
@@ -1404,6 +1787,7 @@ mod tests {
             curves: &[],
             tilts: &BTreeMap::new(),
             factors: &factors,
+            full: None,
         };
         let t = build("factorial", "omni", &labels, &inputs).unwrap();
         let expect = [-4.0, -10.0, -17.0, -14.0, -3.0];
