@@ -10,6 +10,7 @@
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
 
+pub mod amp;
 pub mod command;
 pub mod curriculum;
 pub mod error;

@@ -14,16 +14,20 @@ use std::time::Instant;
 use candle_core::DType;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rl::amp::AmpConfig;
 use rl::{Policy, PpoConfig, Trainer, VecEnv};
 use serde::{Deserialize, Serialize};
 use sim::{Randomization, Robot};
 
+use crate::amp;
 use crate::command::{self, CommandContext};
 use crate::curriculum::Schedule;
 use crate::error::{LocoError, Result};
 use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
 use crate::stride::{PhaseBins, PhaseMetrics};
-use crate::task::{CurriculumState, EpisodeSummary, LocomotionEnv, RolloutStats, TaskOptions};
+use crate::task::{
+    AmpLog, AmpOptions, CurriculumState, EpisodeSummary, LocomotionEnv, RolloutStats, TaskOptions,
+};
 
 /// Everything that defines a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -81,6 +85,25 @@ impl RunSpec {
     fn robot(&self) -> Result<Robot> {
         Ok(Robot::by_name(&self.scale.robot)?)
     }
+
+    /// The reference clips and discriminator settings of an AMP condition
+    /// (Table impl_amp, sizes from the scale); None for the others.
+    pub fn amp_options(&self, robot: &Robot) -> Result<Option<AmpOptions>> {
+        if !self.condition.amp {
+            return Ok(None);
+        }
+        let s = &self.scale;
+        Ok(Some(AmpOptions {
+            clips: amp::load_clips(&s.amp_clips, robot)?,
+            config: AmpConfig {
+                hidden: s.amp_hidden.clone(),
+                batch: s.amp_batch,
+                replay_size: s.amp_replay,
+                steps: s.amp_steps,
+                ..AmpConfig::default()
+            },
+        }))
+    }
 }
 
 /// One line of the training log.
@@ -119,6 +142,9 @@ pub struct UpdateLog {
     pub collect_s: f64,
     /// Seconds in the PPO epochs.
     pub learn_s: f64,
+    /// The motion prior's statistics (AMP conditions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amp: Option<AmpLog>,
 }
 
 /// Files of a run directory.
@@ -246,6 +272,7 @@ pub fn train(
     let robot = spec.robot()?;
     let total = spec.scale.updates;
     let resume = rd.checkpoint().exists();
+    let amp = spec.amp_options(&robot)?;
     let make_env = |update: u64| {
         LocomotionEnv::new(
             &robot,
@@ -260,16 +287,18 @@ pub fn train(
                 fixed_commands: None,
                 record_strides: false,
                 randomization: training_randomization(&spec.scale),
+                amp: amp.clone(),
             },
         )
     };
     let (mut env, mut trainer, resumed_from) = if resume {
         // Peek the update counter through a throwaway environment of the same sizes.
         let probe = make_env(0)?;
-        let (mut trainer, blob) = Trainer::load(&rd.checkpoint(), &probe)?;
+        let (mut trainer, blob, mut extra) = Trainer::load_with(&rd.checkpoint(), &probe)?;
         drop(probe);
         let at = trainer.updates();
         let mut env = make_env(at)?;
+        env.restore_prior(&mut extra)?;
         let state: CurriculumState = serde_json::from_slice(&blob)
             .map_err(|e| LocoError::Unsupported(format!("checkpoint blob: {e}")))?;
         env.restore_curriculum(&state);
@@ -300,7 +329,7 @@ pub fn train(
     let save = |trainer: &Trainer, env: &LocomotionEnv| -> Result<()> {
         let blob = serde_json::to_vec(&env.curriculum_state())
             .map_err(|e| LocoError::Unsupported(e.to_string()))?;
-        trainer.save(&rd.checkpoint(), &blob)?;
+        trainer.save_with(&rd.checkpoint(), &blob, env.prior_state()?)?;
         Ok(())
     };
     while trainer.updates() < total {
@@ -311,6 +340,7 @@ pub fn train(
         env.set_progress(schedule.k_at(done, total));
         let (k, _, sigma, theta) = env.progress();
         let stats = trainer.update(&mut env)?;
+        let amp = env.update_prior()?;
         steps += batch;
         let finished = env.take_finished();
         let rollout = env.take_stats(&finished);
@@ -331,6 +361,7 @@ pub fn train(
             elapsed_s: t0.elapsed().as_secs_f64(),
             collect_s: stats.collect_seconds,
             learn_s: stats.learn_seconds,
+            amp,
         };
         let text =
             serde_json::to_string(&line).map_err(|e| LocoError::Unsupported(e.to_string()))?;
@@ -567,6 +598,7 @@ pub fn evaluate(
             fixed_commands: Some(protocol.commands(episodes, seed)),
             record_strides: true,
             randomization: protocol.randomization(),
+            amp: None,
         },
     )?;
     let mut policy = Policy::load(&rd.checkpoint())?;

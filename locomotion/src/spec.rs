@@ -202,6 +202,20 @@ settings! {
         omni_episodes: usize = 2000,
         /// Push-recovery episodes at 1.0 m/s (the paper gives no count); 0 skips it.
         push_episodes: usize = 50,
+        /// AMP reference clips on the worker: a CSV file or a directory of
+        /// them (30 fps; root position, quaternion x y z w, the
+        /// description's joint angles), or "synthetic" for the built-in
+        /// kinematic walk (tests and small scales; not motion capture).
+        /// Only AMP conditions read it.
+        amp_clips: String = String::new(),
+        /// Discriminator hidden sizes (tab:impl_amp: [1024, 512]).
+        amp_hidden: Vec<usize> = vec![1024, 512],
+        /// Reference and policy transitions per discriminator step, each (4096).
+        amp_batch: usize = 4096,
+        /// Policy transitions in the replay buffer (10⁵).
+        amp_replay: usize = 100_000,
+        /// Discriminator steps per PPO update (20: one per PPO minibatch).
+        amp_steps: usize = 20,
     }
 }
 
@@ -301,10 +315,18 @@ impl Scale {
             ("checkpoint_every", self.checkpoint_every),
             ("lstm_hidden", self.lstm_hidden as u64),
             ("eval_episodes", self.eval_episodes as u64),
+            ("amp_batch", self.amp_batch as u64),
+            ("amp_replay", self.amp_replay as u64),
         ] {
             if v == 0 {
                 return Err(bad(k, "must be at least 1".into()));
             }
+        }
+        if self.amp_hidden.is_empty() || self.amp_hidden.contains(&0) {
+            return Err(bad(
+                "amp_hidden",
+                format!("must be non-empty sizes ≥ 1, got {:?}", self.amp_hidden),
+            ));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(bad(

@@ -5,13 +5,18 @@
 //! terminations. It also keeps what the training log and the evaluation
 //! report: per-term reward sums, step events, and one summary per episode.
 
+use std::collections::HashMap;
+
+use candle_core::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rl::amp::AmpConfig;
 use rl::history::HistoryStack;
 use rl::{StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
 use sim::{Batch, Randomization, Robot, SimConfig, tilted_gravity};
 
+use crate::amp::{Clip, MotionPrior};
 use crate::command::{Command, CommandContext, sample};
 use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coefficient};
 use crate::error::{LocoError, Result};
@@ -52,6 +57,19 @@ pub struct TaskOptions {
     pub record_strides: bool,
     /// Domain randomisation.
     pub randomization: Randomization,
+    /// The motion prior's reference clips and discriminator settings, for
+    /// training an AMP condition (None in evaluation, which has no style
+    /// reward).
+    pub amp: Option<AmpOptions>,
+}
+
+/// What an AMP condition trains with (Sec. III-E, Table impl_amp).
+#[derive(Clone, Debug)]
+pub struct AmpOptions {
+    /// Reference clips.
+    pub clips: Vec<Clip>,
+    /// Discriminator settings.
+    pub config: AmpConfig,
 }
 
 /// One finished episode, as the evaluation reports it.
@@ -189,9 +207,26 @@ pub struct CurriculumState {
     pub speed_range: [f64; 2],
 }
 
+/// The motion prior's statistics over one update, for the training log.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AmpLog {
+    /// Mean r^AMP per step over the rollout.
+    pub style_reward: Option<f64>,
+    /// The discriminator's least-squares loss.
+    pub loss: f64,
+    /// Its gradient penalty (weighted).
+    pub grad_penalty: f64,
+    /// Mean D on reference transitions.
+    pub d_reference: f64,
+    /// Mean D on policy transitions.
+    pub d_policy: f64,
+}
+
 /// The locomotion task over a batch of environments.
 pub struct LocomotionEnv {
     batch: Batch,
+    /// The adversarial motion prior of an AMP condition in training.
+    prior: Option<MotionPrior>,
     condition: Condition,
     schedule: Schedule,
     opts: TaskOptions,
@@ -240,12 +275,12 @@ fn nominal_gravity_body(q: [f32; 4]) -> [f64; 3] {
 impl LocomotionEnv {
     /// A batch of `opts.envs` environments of `robot` training `condition`.
     pub fn new(robot: &Robot, condition: &Condition, opts: TaskOptions) -> Result<Self> {
-        if condition.amp {
-            return Err(LocoError::Unsupported(
-                "condition.amp: the adversarial motion prior is not implemented yet; \
-                 train this condition with amp = false or wait for the AMP issue"
-                    .into(),
-            ));
+        if condition.amp && opts.guidance && opts.amp.is_none() {
+            return Err(LocoError::Spec {
+                at: "task".into(),
+                key: "amp".into(),
+                problem: "an AMP condition trains with reference clips (scale.amp_clips)".into(),
+            });
         }
         if opts.history == 0 {
             return Err(LocoError::Spec {
@@ -355,7 +390,23 @@ impl LocomotionEnv {
                 }
             })
             .collect();
+        // The prior scores training transitions only: evaluation is under
+        // the task alone.
+        let prior = match (&opts.amp, condition.amp && opts.guidance) {
+            (Some(a), true) => Some(MotionPrior::new(
+                robot,
+                batch.shared_model(),
+                &a.clips,
+                a.config.clone(),
+                condition.amp_task_weight,
+                condition.amp_style_weight,
+                dt,
+                opts.seed,
+            )?),
+            _ => None,
+        };
         let mut env = LocomotionEnv {
+            prior,
             batch,
             condition: condition.clone(),
             schedule,
@@ -389,7 +440,43 @@ impl LocomotionEnv {
         for i in 0..n {
             env.begin_episode(i);
         }
+        if let Some(p) = env.prior.as_mut() {
+            p.observe(env.batch.frames())?;
+        }
         Ok(env)
+    }
+
+    /// After a PPO update: trains the motion prior's discriminator on the
+    /// rollout's transitions (None without a prior).
+    pub fn update_prior(&mut self) -> Result<Option<AmpLog>> {
+        let Some(p) = self.prior.as_mut() else {
+            return Ok(None);
+        };
+        let style_reward = p.take_mean_style();
+        let stats = p.update()?;
+        Ok(Some(AmpLog {
+            style_reward,
+            loss: stats.loss,
+            grad_penalty: stats.grad_penalty,
+            d_reference: stats.d_reference,
+            d_policy: stats.d_policy,
+        }))
+    }
+
+    /// The motion prior's state for a checkpoint (empty without one).
+    pub fn prior_state(&self) -> Result<HashMap<String, Tensor>> {
+        match &self.prior {
+            Some(p) => p.state_tensors(),
+            None => Ok(HashMap::new()),
+        }
+    }
+
+    /// Restores the motion prior from a checkpoint's tensors.
+    pub fn restore_prior(&mut self, t: &mut HashMap<String, Tensor>) -> Result<()> {
+        match self.prior.as_mut() {
+            Some(p) => p.restore(t),
+            None => Ok(()),
+        }
     }
 
     /// Sets the curriculum counter k [episodes]: β, σ and θ follow (Sec. III-B).
@@ -676,6 +763,11 @@ impl LocomotionEnv {
             self.batch.set_gravity(i, g);
         }
         self.batch.step(&self.scratch_targets)?;
+        // Style rewards of (Φ(s_t), Φ(s_{t+1})), before any episode resets.
+        let style = match self.prior.as_mut() {
+            Some(p) => Some(p.step(self.batch.frames())?),
+            None => None,
+        };
         let pdw = self.pdw_settings();
         let mut out = StepOutput {
             obs: Vec::new(),
@@ -723,7 +815,11 @@ impl LocomotionEnv {
                 dt: self.dt,
             };
             let base = reward::base_terms(&state);
-            let (r, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, &pdw));
+            let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, &pdw));
+            let r = match (&self.prior, &style) {
+                (Some(p), Some(style)) => p.mix(task, style[i], self.dt),
+                _ => task,
+            };
             for (s, p) in self.term_sums.iter_mut().zip(&parts) {
                 *s += p;
             }
@@ -827,6 +923,9 @@ impl LocomotionEnv {
                 self.finished.push(summary);
                 self.batch.env_mut(i).reset();
                 self.begin_episode(i);
+                if let Some(p) = self.prior.as_mut() {
+                    p.observe_one(i, self.batch.env(i).frame())?;
+                }
             } else {
                 let t = e.steps as f64 * dt;
                 let new_target = self.envs[i].cmd.resample_due(t).then(|| self.new_target(i));

@@ -23,6 +23,7 @@ fn opts(envs: usize, fixed: Option<[f64; 3]>) -> TaskOptions {
         fixed_commands: fixed.map(|c| vec![c; envs]),
         record_strides: false,
         randomization: Randomization::none(),
+        amp: None,
     }
 }
 
@@ -344,5 +345,99 @@ fn a_stopped_run_resumes_from_its_checkpoint() {
     let log = run::read_log(&d).unwrap();
     let updates: Vec<u64> = log.iter().map(|l| l.update).collect();
     assert_eq!(updates, vec![1, 2, 3, 4]);
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// The omnidirectional study's Ours + AMP condition at smoke scale with the
+/// synthetic reference walk and a small discriminator.
+fn amp_spec(seed: u64, sets: &[&str]) -> RunSpec {
+    let study = Study::load(&experiments().join("omni.toml")).unwrap();
+    let mut all: Vec<String> = ["updates=4", "checkpoint_every=2"]
+        .iter()
+        .chain(sets)
+        .map(|s| s.to_string())
+        .collect();
+    all.push("amp_clips=synthetic".into());
+    RunSpec::resolve(&study, "ours-amp", "smoke", seed, &all).unwrap()
+}
+
+#[test]
+fn an_amp_run_trains_its_discriminator_checkpoints_it_and_resumes() {
+    let spec = amp_spec(5, &[]);
+    assert!(spec.condition.amp);
+    let (a, b) = (tmp("amp-a"), tmp("amp-b"));
+    run::train(&spec, &a, 1, |_, _| {}, &|| false).unwrap();
+    let log = run::read_log(&a).unwrap();
+    assert_eq!(log.len(), 4);
+    for l in &log {
+        let amp = l.amp.expect("an AMP run logs its discriminator");
+        let style = amp.style_reward.unwrap();
+        assert!((0.0..=1.0).contains(&style), "{amp:?}");
+        assert!(amp.loss.is_finite() && amp.grad_penalty >= 0.0, "{amp:?}");
+    }
+    // The discriminator learns: its loss falls.
+    let (first, last) = (log[0].amp.unwrap(), log[3].amp.unwrap());
+    assert!(last.loss < first.loss, "{first:?} → {last:?}");
+    // Its state is in the checkpoint, beside the policy's.
+    let tensors = candle_core::safetensors::load(
+        run::RunDir::new(&a).checkpoint(),
+        &candle_core::Device::Cpu,
+    )
+    .unwrap();
+    assert!(tensors.contains_key("extra.amp.w0.param") && tensors.contains_key("extra.amp.replay"));
+    // Same seed, same run.
+    run::train(&spec, &b, 1, |_, _| {}, &|| false).unwrap();
+    assert_eq!(log_values(&a), log_values(&b));
+    // Stopped after two updates and resumed, twice from the same checkpoint:
+    // both resumes agree, so the discriminator comes back from the file
+    // rather than from a fresh draw (its seed follows the update).
+    let (c, d) = (tmp("amp-c"), tmp("amp-d"));
+    let count = std::cell::Cell::new(0);
+    run::train(&spec, &c, 1, |_, _| count.set(count.get() + 1), &|| {
+        count.get() >= 2
+    })
+    .unwrap();
+    std::fs::create_dir_all(&d).unwrap();
+    let (from, to) = (run::RunDir::new(&c), run::RunDir::new(&d));
+    for (f, t) in [
+        (from.spec(), to.spec()),
+        (from.checkpoint(), to.checkpoint()),
+        (from.log(), to.log()),
+    ] {
+        std::fs::copy(f, t).unwrap();
+    }
+    let s = run::train(&spec, &c, 1, |_, _| {}, &|| false).unwrap();
+    assert_eq!(s.resumed_from, Some(2));
+    run::train(&spec, &d, 1, |_, _| {}, &|| false).unwrap();
+    assert_eq!(log_values(&c), log_values(&d));
+    assert_eq!(log_values(&c)[..2], log_values(&a)[..2]);
+    // The resume reads the discriminator from the checkpoint: without its
+    // tensors there, resuming is refused instead of starting a fresh one.
+    let mut t =
+        candle_core::safetensors::load(from.checkpoint(), &candle_core::Device::Cpu).unwrap();
+    t.retain(|k, _| !k.starts_with("extra."));
+    candle_core::safetensors::save(&t, to.checkpoint()).unwrap();
+    let e = run::train(&spec, &d, 1, |_, _| {}, &|| false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing tensor `amp.w0.param`"), "{e}");
+    // Evaluation needs no clips: it runs under the task alone.
+    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None).unwrap();
+    assert_eq!(r.episodes, 2);
+    for dir in [a, b, c, d] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+#[test]
+fn an_amp_condition_without_clips_is_refused_naming_amp_clips() {
+    let study = Study::load(&experiments().join("omni.toml")).unwrap();
+    let spec =
+        RunSpec::resolve(&study, "ours-amp", "smoke", 1, &["amp_clips=".to_string()]).unwrap();
+    let d = tmp("amp-none");
+    let e = run::train(&spec, &d, 1, |_, _| {}, &|| false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("amp_clips"), "{e}");
     let _ = std::fs::remove_dir_all(d);
 }

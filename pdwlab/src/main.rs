@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod bench_rl;
+mod clips_cmd;
 mod robot_cmd;
 mod run_cmd;
 mod service_cmd;
@@ -95,6 +96,11 @@ enum Command {
     Robot {
         #[command(subcommand)]
         command: RobotCommand,
+    },
+    /// AMP reference clips: check a clip set, write the built-in synthetic walk.
+    Clips {
+        #[command(subcommand)]
+        command: ClipsCommand,
     },
     /// The server, N local workers and (optionally) a study: the main job.
     Up {
@@ -385,6 +391,31 @@ enum StatsCommand {
 }
 
 #[derive(Subcommand)]
+enum ClipsCommand {
+    /// Read clips as an AMP run would and print their frames, durations and
+    /// feature size as JSON (an error names the file, row and column).
+    Check {
+        /// A CSV clip, a directory of them, or `synthetic`.
+        clips: String,
+        /// The robot whose joints the clips animate.
+        #[arg(long, default_value = "g1_29dof")]
+        robot: String,
+    },
+    /// Print the built-in kinematic walking cycle as a clip CSV (30 fps).
+    Synth {
+        /// Robot.
+        #[arg(long, default_value = "g1_29dof")]
+        robot: String,
+        /// Walking speed [m/s].
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Duration [s].
+        #[arg(long, default_value_t = 4.0)]
+        seconds: f64,
+    },
+}
+
+#[derive(Subcommand)]
 enum RobotCommand {
     /// Convert a URDF with primitive collision shapes into pdwlab's TOML format.
     Import {
@@ -531,6 +562,14 @@ fn main() -> Result<()> {
             StatsCommand::SpeedMatched { csv, bin_width } => {
                 stats_cmd::speed_matched(&csv, bin_width)
             }
+        },
+        Command::Clips { command } => match command {
+            ClipsCommand::Check { clips, robot } => clips_cmd::check(&clips, &robot),
+            ClipsCommand::Synth {
+                robot,
+                speed,
+                seconds,
+            } => clips_cmd::synth(&robot, speed, seconds),
         },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),

@@ -133,6 +133,63 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
 }
 
 #[test]
+fn the_omni_2x2_study_trains_its_amp_conditions_and_fills_the_factorial_table() {
+    // Both factors at smoke scale: the AMP conditions train against the
+    // built-in kinematic walk, and every cell of Table factorial is filled.
+    let data = temp_dir("omni");
+    let out = Command::new(BIN)
+        .args(["up", "--data", data.to_str().unwrap(), "--workers", "2"])
+        .args(["--bind", "127.0.0.1:0", "--threads", "1"])
+        .args([
+            "--submit",
+            omni_toml().to_str().unwrap(),
+            "--scale",
+            "smoke",
+        ])
+        .args(["--seeds", "1,2", "--exit-when-done"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("8 of 8 runs succeeded, 0 failed"),
+        "{stdout}"
+    );
+    let s = Server::start(&data, 30, "127.0.0.1:0");
+    let study = get_json(&format!("{}/api/studies", s.url))[0]["id"]
+        .as_i64()
+        .unwrap();
+    for r in runs(&s, study) {
+        let curve = assert_curve_complete(&s, r["id"].as_i64().unwrap(), 3);
+        // The discriminator's statistics are logged for AMP conditions only.
+        let amp = r["condition"].as_str().unwrap().ends_with("-amp");
+        assert_eq!(curve[0].get("amp").is_some(), amp, "{r} {}", curve[0]);
+    }
+    let csv = call(
+        "get",
+        &format!("{}/api/studies/{study}/tables/factorial?format=csv", s.url),
+        None,
+        None,
+    )
+    .1;
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 6, "{csv}");
+    for line in &lines[1..] {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert!(
+            cells[1..].iter().all(|c| c.parse::<f64>().is_ok()),
+            "every factorial cell is filled: {csv}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
 fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
     let data = temp_dir("crash");
     let s = Server::start(&data, 2, "127.0.0.1:0");

@@ -84,6 +84,17 @@ impl Trainer {
     /// Writes the full trainer state and `blob` to `path` (atomically: a
     /// temporary file renamed into place, so a crash never leaves half a file).
     pub fn save(&self, path: &Path, blob: &[u8]) -> Result<()> {
+        self.save_with(path, blob, HashMap::new())
+    }
+
+    /// [`Trainer::save`] with the caller's own tensors in the same file
+    /// (a motion prior's discriminator), so that both are saved or neither.
+    pub fn save_with(
+        &self,
+        path: &Path,
+        blob: &[u8],
+        extra: HashMap<String, Tensor>,
+    ) -> Result<()> {
         let meta = Meta {
             format: FORMAT,
             config: self.config.clone(),
@@ -102,6 +113,10 @@ impl Trainer {
         let json = serde_json::to_vec(&meta).map_err(|e| RlError::Checkpoint(e.to_string()))?;
         let dev = &self.device;
         let mut tensors: HashMap<String, Tensor> = HashMap::new();
+        // Under a prefix of their own: they cannot shadow the trainer's.
+        for (name, t) in extra {
+            tensors.insert(format!("extra.{name}"), t);
+        }
         for (i, p) in self.params.iter().enumerate() {
             tensors.insert(format!("param.{}", p.name), p.var.as_tensor().clone());
             tensors.insert(format!("adam.m.{}", p.name), self.adam.m[i].clone());
@@ -140,7 +155,29 @@ impl Trainer {
     /// Restores a trainer saved by [`Trainer::save`]; `env` must have the
     /// same sizes. Returns the trainer and the caller's blob.
     pub fn load(path: &Path, env: &dyn VecEnv) -> Result<(Trainer, Vec<u8>)> {
+        let (trainer, blob, _) = Trainer::load_with(path, env)?;
+        Ok((trainer, blob))
+    }
+
+    /// [`Trainer::load`], also returning the tensors [`Trainer::save_with`]
+    /// added, by their names.
+    pub fn load_with(
+        path: &Path,
+        env: &dyn VecEnv,
+    ) -> Result<(Trainer, Vec<u8>, HashMap<String, Tensor>)> {
         let (meta, mut t) = read_meta_and_tensors(path)?;
+        let extra_names: Vec<String> = t
+            .keys()
+            .filter(|k| k.starts_with("extra."))
+            .cloned()
+            .collect();
+        let extra: HashMap<String, Tensor> = extra_names
+            .into_iter()
+            .filter_map(|k| {
+                let v = t.remove(&k)?;
+                Some((k["extra.".len()..].to_string(), v))
+            })
+            .collect();
         let mut take = |name: &str| {
             t.remove(name).ok_or_else(|| {
                 RlError::Checkpoint(format!("{}: missing tensor `{name}`", path.display()))
@@ -185,6 +222,6 @@ impl Trainer {
                 c: take("state.critic.c")?,
             });
         }
-        Ok((trainer, blob))
+        Ok((trainer, blob, extra))
     }
 }

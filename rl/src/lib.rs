@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod adam;
+pub mod amp;
 pub mod checkpoint;
 mod cpu;
 pub mod env;

@@ -61,7 +61,7 @@ pub struct Param {
     pub var: Var,
 }
 
-fn uniform(
+pub(crate) fn uniform(
     rng: &mut ChaCha8Rng,
     shape: &[usize],
     bound: f64,

@@ -81,7 +81,12 @@ impl Batch {
         &self.model
     }
 
-    /// One environment.
+    /// The resolved model, shared (for callers that keep it).
+    pub fn shared_model(&self) -> Arc<Model> {
+        self.model.clone()
+    }
+
+    /// Environment `i`.
     pub fn env(&self, i: usize) -> &Env {
         &self.envs[i]
     }

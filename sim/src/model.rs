@@ -191,4 +191,47 @@ impl Model {
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.inertial.mass).sum()
     }
+
+    /// Forward kinematics: every body's frame in the root body's frame at
+    /// actuator angles `q` (actuator order; locked joints at their pose).
+    /// Bodies are ordered parents first, so one pass suffices.
+    pub fn body_frames(&self, q: &[f64]) -> Result<Vec<Transform>, SimError> {
+        if q.len() != self.actuators.len() {
+            return Err(SimError::invalid(
+                "q",
+                format!(
+                    "{} joint angles for {} actuators",
+                    q.len(),
+                    self.actuators.len()
+                ),
+            ));
+        }
+        let mut frames = vec![Transform::IDENTITY; self.bodies.len()];
+        let mut joint_of = vec![None; self.bodies.len()];
+        for (i, a) in self.actuators.iter().enumerate() {
+            joint_of[a.child_body] = Some(i);
+        }
+        for b in 1..self.bodies.len() {
+            let (Some(parent), Some(i)) = (self.bodies[b].parent, joint_of[b]) else {
+                continue;
+            };
+            let a = &self.actuators[i];
+            let joint = a.frame_in_parent.then(&Transform {
+                rot: axis_angle(a.axis, q[i]),
+                pos: [0.0; 3],
+            });
+            frames[b] = frames[parent].then(&joint);
+        }
+        Ok(frames)
+    }
+
+    /// The body holding link `name` and the link's frame in that body.
+    pub fn link(&self, name: &str) -> Option<(usize, Transform)> {
+        self.bodies.iter().enumerate().find_map(|(b, body)| {
+            body.links
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, frame)| (b, *frame))
+        })
+    }
 }

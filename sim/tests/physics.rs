@@ -513,3 +513,66 @@ fn bad_targets_are_rejected_with_the_field_named() {
             .to_string();
     assert!(err.contains("link.pelvis.mass"), "{err}");
 }
+
+/// Rotation matrix of a unit quaternion (x, y, z, w).
+fn quat_matrix([x, y, z, w]: [f64; 4]) -> [[f64; 3]; 3] {
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
+#[test]
+fn forward_kinematics_places_the_feet_where_the_simulator_has_them() {
+    // Free G1 under random targets for 1.5 s (it tumbles: the base turns
+    // far from upright); the base pose composed with Model::body_frames at
+    // the sensed joint angles must put each foot where rapier's bodies are.
+    let robot = Robot::by_name("g1_29dof").unwrap();
+    let mut e = env(&robot, SimConfig::default(), 5);
+    let home = default_targets(&e);
+    let mut rng = 12345u64;
+    let mut worst = 0.0f64;
+    for s in 0..75 {
+        let targets: Vec<f32> = home
+            .iter()
+            .map(|q| {
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                q + ((rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1.5
+            })
+            .collect();
+        let f = e.step(&targets).unwrap().clone();
+        if s % 5 != 4 {
+            continue;
+        }
+        let q: Vec<f64> = f.q.iter().map(|&v| v as f64).collect();
+        let frames = e.model().body_frames(&q).unwrap();
+        let rot = quat_matrix(f.base_quat.map(|v| v as f64));
+        for (foot, &b) in e.foot_positions().iter().zip(&e.model().feet) {
+            let p = frames[b].pos;
+            for k in 0..3 {
+                let world = (0..3).map(|j| rot[k][j] * p[j]).sum::<f64>() + f.base_pos[k] as f64;
+                worst = worst.max((world - foot[k] as f64).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-4, "FK and the simulator disagree by {worst} m");
+    let (body, _) = e.model().link("left_wrist_yaw_link").unwrap();
+    assert!(body > 0);
+    assert!(e.model().link("no_such_link").is_none());
+    assert!(e.model().body_frames(&[0.0; 3]).is_err());
+}

@@ -16,6 +16,11 @@ pub fn forward_toml() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/forward.toml")
 }
 
+/// The omnidirectional 2 × 2 study file.
+pub fn omni_toml() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/omni.toml")
+}
+
 pub fn temp_dir(tag: &str) -> PathBuf {
     static N: AtomicUsize = AtomicUsize::new(0);
     let d = std::env::temp_dir().join(format!(
