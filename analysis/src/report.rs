@@ -29,8 +29,8 @@ pub enum Cell {
     Number(f64),
     /// Mean ± s.d. across seeds.
     MeanSd(MeanSd),
-    /// A percentage: one decimal in LaTeX as the paper prints them
-    /// (`$-6.8\%$`), three in CSV.
+    /// A percentage change: signed, one decimal in LaTeX as the paper
+    /// prints them (`$-6.8\%$`, `$+8.2\%$`), three in CSV.
     Percent(f64),
     /// A value with a LaTeX superscript, e.g. significance stars
     /// (`$0.4222^{*}$`); CSV writes the value alone.
@@ -350,7 +350,16 @@ impl Table {
             Cell::Count(n) => n.to_string(),
             Cell::Number(x) if bold => format!("\\textbf{{{}}}", fixed(*x, digits)),
             Cell::Number(x) => fixed(*x, digits),
-            Cell::Percent(x) => format!("${}\\%$", fixed(*x, 1)),
+            Cell::Percent(x) => {
+                let t = fixed(*x, 1);
+                // A change carries its sign, as the paper prints them (+8.2%, −6.8%).
+                let sign = if t.starts_with('-') || t == "0.0" {
+                    ""
+                } else {
+                    "+"
+                };
+                format!("${sign}{t}\\%$")
+            }
             Cell::MeanSd(m) => {
                 let mean = fixed(m.mean, digits);
                 match column.sd_layout {

@@ -50,7 +50,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 14] = [
+pub const TABLES: [(&str, &str); 16] = [
     (
         "appd1",
         "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
@@ -118,6 +118,18 @@ pub const TABLES: [(&str, &str); 14] = [
         "2 × 2 decomposition of the CoT effect (Table factorial): curriculum alone, motion \
          prior alone, both, the additive prediction and the interaction with its one-sample \
          t-test, raw and speed-matched, in % of the baseline cell per seed",
+    ),
+    (
+        "permanent_tilt",
+        "Table permanent_tilt: per commanded speed, CoT of the first condition and of each \
+         other (e.g. the permanent 5° tilt), the CoT change and the changes in tracking error \
+         and gait symmetry (across-seed means; CoT over episodes of at least 0.5 m)",
+    ),
+    (
+        "apparch",
+        "Table apparch: per condition (framework × policy architecture), CoT, tracking error \
+         and stuck rate over the omnidirectional random-command episodes (raw overall-command \
+         values, mean ± s.d. across seeds)",
     ),
     (
         "push_recovery",
@@ -442,6 +454,8 @@ pub fn build(
         }
         "appd1" => Some(appd1(study, labels, &groups, &speeds, inputs.full)),
         "appd2" => Some(appd2(study, labels, &groups, &speeds, inputs.full)),
+        "permanent_tilt" => Some(permanent_tilt(study, labels, &groups, &speeds)),
+        "apparch" => Some(apparch(study, labels, inputs.episodes)),
         "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
         "joint_phase" => Some(joint_phase(study, labels, inputs.episodes)),
         "work_share" => Some(work_share(study, labels, inputs.episodes)),
@@ -605,6 +619,124 @@ fn appd2(
         rows,
         styles: highlight_full(labels, full),
         notes: vec!["Commanded speeds in m/s.".into()],
+    }
+}
+
+/// Table permanent_tilt: per commanded speed and condition after the
+/// first, the across-seed mean CoT of the first condition and of this one,
+/// and the relative changes of CoT, tracking error and gait symmetry
+/// (Sec. V-C: 100 (x_cond − x_ref) / x_ref).
+fn permanent_tilt(
+    study: &str,
+    labels: &[(String, String)],
+    groups: &BTreeMap<(String, i64), SeedMeans>,
+    speeds: &[i64],
+) -> Table {
+    let columns = vec![
+        Column::new("speed", "Speed", 1),
+        Column::new("condition", "Condition", 0),
+        Column::new("cot_reference", "CoT (reference)", 4),
+        Column::new("cot", "CoT", 4),
+        Column::new("cot_change_pct", "$\\Delta$ CoT", 1),
+        Column::new("tracking_change_pct", "Vel.\\ err.\\ $\\Delta$", 1),
+        Column::new("symmetry_change_pct", "Gait sym.\\ $\\Delta$", 1),
+    ];
+    let mut rows = Vec::new();
+    let Some((ref_id, ref_label)) = labels.first() else {
+        return Table {
+            name: format!("{study}_permanent_tilt"),
+            columns,
+            ..Default::default()
+        };
+    };
+    for &s in speeds {
+        let Some(r) = groups.get(&(ref_id.clone(), s)) else {
+            continue;
+        };
+        for (id, label) in labels.iter().skip(1) {
+            let Some(c) = groups.get(&(id.clone(), s)) else {
+                continue;
+            };
+            let cots = |g: &SeedMeans| mean(&g.cot.values().copied().collect::<Vec<_>>());
+            let change = |a: Option<f64>, b: Option<f64>| {
+                a.zip(b)
+                    .and_then(|(a, b)| percent_change(a, b).ok())
+                    .map_or(Cell::Missing, Cell::Percent)
+            };
+            rows.push(vec![
+                Cell::Number(s as f64 / 1000.0),
+                Cell::Text(label.clone()),
+                number(cots(r)),
+                number(cots(c)),
+                change(cots(r), cots(c)),
+                change(mean(&r.tracking), mean(&c.tracking)),
+                change(mean(&r.symmetry), mean(&c.symmetry)),
+            ]);
+        }
+    }
+    Table {
+        name: format!("{study}_permanent_tilt"),
+        caption: format!(
+            "{study}: each condition against {ref_label} at fixed commanded speeds \
+             (across-seed means; changes in % of the reference)"
+        ),
+        columns,
+        rows,
+        ..Default::default()
+    }
+}
+
+/// Table apparch: raw overall-command values of the omnidirectional
+/// random-command episodes per condition: each seed's mean CoT (episodes of
+/// at least 0.5 m), tracking error and stuck fraction (moving commands),
+/// then mean ± s.d. across seeds.
+fn apparch(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
+    let mut per: BTreeMap<(String, u64), [Vec<f64>; 3]> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == OMNI_RANDOM) {
+        let p = per.entry((e.condition.clone(), e.seed)).or_default();
+        p[0].extend(field(&e.row.record, "cot"));
+        p[1].extend(field(&e.row.record, "tracking_error"));
+        if let Some(stuck) = e.row.record.get("stuck").and_then(Value::as_bool) {
+            p[2].push(if stuck { 1.0 } else { 0.0 });
+        }
+    }
+    let rows = labels
+        .iter()
+        .map(|(id, label)| {
+            let of = |k: usize| -> Vec<f64> {
+                per.iter()
+                    .filter(|((c, _), _)| c == id)
+                    .filter_map(|(_, v)| mean(&v[k]))
+                    .collect()
+            };
+            vec![
+                Cell::Text(label.clone()),
+                Cell::Count(of(0).len() as i64),
+                ms(&of(0)),
+                ms(&of(1)),
+                ms(&of(2)),
+            ]
+        })
+        .collect();
+    Table {
+        name: format!("{study}_apparch"),
+        caption: format!(
+            "{study}: policy architecture (omnidirectional random commands; mean ± s.d. across \
+             seeds; stuck = a moving command realised at under half its speed)"
+        ),
+        columns: vec![
+            Column::new("condition", "Condition", 0),
+            Column::new("seeds", "Seeds", 0),
+            Column::mean_sd("cot", "CoT", 3).lower_is_better(),
+            Column::mean_sd("tracking_error", "Vel.\\ error [m/s]", 3).lower_is_better(),
+            Column::mean_sd("stuck_rate", "Stuck rate", 3).lower_is_better(),
+        ],
+        rows,
+        notes: vec![
+            "CoT is the raw overall-command value at $m{=}33.34$~kg (Table~\\ref{tab:impl_sim})."
+                .into(),
+        ],
+        ..Default::default()
     }
 }
 
@@ -1470,6 +1602,84 @@ mod tests {
         assert!(
             t.to_csv()
                 .starts_with("condition,cot_pos_1.0_mean,cot_pos_1.0_sd,cot_neg_1.0_mean")
+        );
+    }
+
+    #[test]
+    fn permanent_tilt_reports_relative_changes_against_the_first_condition() {
+        let labels = vec![
+            ("no-tilt".to_string(), "No tilt".to_string()),
+            ("perm".to_string(), "Permanent 5° tilt".to_string()),
+        ];
+        let mut eps = Vec::new();
+        for seed in [1, 2] {
+            eps.push(ep("no-tilt", seed, 1.0, 0, 0.44, false));
+            let mut e = ep("perm", seed, 1.0, 0, 0.44 * 1.031, false);
+            e.row.record["tracking_error"] = json!(0.18);
+            e.row.record["gait_symmetry"] = json!(0.81);
+            eps.push(e);
+        }
+        let t = build("permanent_tilt", "pt", &labels, &inputs(&eps, None)).unwrap();
+        assert_eq!(t.rows.len(), 1);
+        let r = &t.rows[0];
+        assert_eq!(r[1], Cell::Text("Permanent 5° tilt".into()));
+        let pct = |c: &Cell| match c {
+            Cell::Percent(x) => *x,
+            other => panic!("{other:?}"),
+        };
+        assert!((pct(&r[4]) - 3.1).abs() < 1e-9, "{r:?}");
+        assert!((pct(&r[5]) - 80.0).abs() < 1e-9);
+        assert!((pct(&r[6]) + 10.0).abs() < 1e-9);
+        let tex = t.to_latex();
+        assert!(
+            tex.contains(
+                "1.0 & Permanent 5° tilt & 0.4400 & 0.4536 & $+3.1\\%$ & $+80.0\\%$ & $-10.0\\%$"
+            ),
+            "{tex}"
+        );
+    }
+
+    #[test]
+    fn apparch_averages_the_random_command_episodes_per_seed() {
+        let labels = vec![
+            ("baseline-mlp".to_string(), "Baseline, MLP".to_string()),
+            ("ours-mlp".to_string(), "Ours, MLP".to_string()),
+        ];
+        let mut eps = Vec::new();
+        // Seed 1: CoT 0.6 and 0.7 (0.65), one of two stuck; seed 2: 0.55, none stuck.
+        for (cond, seed, i, cot, stuck) in [
+            ("baseline-mlp", 1, 0, 0.6, true),
+            ("baseline-mlp", 1, 1, 0.7, false),
+            ("baseline-mlp", 2, 0, 0.55, false),
+            ("ours-mlp", 1, 0, 0.5, false),
+        ] {
+            let mut e = ep(cond, seed, 0.0, i, cot, false);
+            e.row.protocol = OMNI_RANDOM.into();
+            e.row.record["stuck"] = json!(stuck);
+            eps.push(e);
+        }
+        // Fixed-speed episodes are not part of it.
+        eps.push(ep("ours-mlp", 1, 1.0, 0, 9.0, false));
+        let t = build("apparch", "arch", &labels, &inputs(&eps, None)).unwrap();
+        let Cell::MeanSd(cot) = t.rows[0][2] else {
+            panic!("{:?}", t.rows[0])
+        };
+        assert!(
+            (cot.mean - 0.6).abs() < 1e-12 && (cot.sd - 0.005f64.sqrt()).abs() < 1e-12,
+            "{cot:?}"
+        );
+        let Cell::MeanSd(stuck) = t.rows[0][4] else {
+            panic!()
+        };
+        assert!((stuck.mean - 0.25).abs() < 1e-12);
+        assert_eq!(t.rows[1][1], Cell::Count(1));
+        let Cell::MeanSd(cot) = t.rows[1][2] else {
+            panic!()
+        };
+        assert_eq!(cot.mean, 0.5);
+        assert!(
+            t.to_latex()
+                .contains("\\multicolumn{5}{l}{\\footnotesize CoT is the raw")
         );
     }
 
