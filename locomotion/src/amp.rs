@@ -25,7 +25,7 @@ use std::path::Path;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rl::amp::{AmpConfig, AmpStats, Discriminator};
-use sim::math::Transform;
+use sim::math::{Transform, quat_to_matrix};
 use sim::{Model, Robot, SensorFrame};
 
 use crate::error::{LocoError, Result};
@@ -60,26 +60,6 @@ pub struct Features {
     keys: Vec<(usize, Transform)>,
 }
 
-fn quat_matrix([x, y, z, w]: [f64; 4]) -> [[f64; 3]; 3] {
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-}
-
 /// World vector `v` in the yaw frame of rotation `r`.
 fn yaw_frame(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
     let yaw = r[1][0].atan2(r[0][0]);
@@ -111,7 +91,7 @@ impl Features {
 
     /// Φ from the root's state and the joints'.
     fn phi(&self, root: &Root, q: &[f64], qd: &[f64], out: &mut Vec<f32>) -> Result<()> {
-        let r = quat_matrix(root.quat);
+        let r = quat_to_matrix(root.quat);
         // Rᵀ (0, 0, −1): nominal gravity in the root frame.
         out.extend([-r[2][0], -r[2][1], -r[2][2]].map(|v| v as f32));
         out.push(root.pos[2] as f32);

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rl::amp::AmpConfig;
+use rl::amp::{AmpConfig, AmpStats};
 use rl::history::HistoryStack;
 use rl::{StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
@@ -212,14 +212,9 @@ pub struct CurriculumState {
 pub struct AmpLog {
     /// Mean r^AMP per step over the rollout.
     pub style_reward: Option<f64>,
-    /// The discriminator's least-squares loss.
-    pub loss: f64,
-    /// Its gradient penalty (weighted).
-    pub grad_penalty: f64,
-    /// Mean D on reference transitions.
-    pub d_reference: f64,
-    /// Mean D on policy transitions.
-    pub d_policy: f64,
+    /// The discriminator's steps after it.
+    #[serde(flatten)]
+    pub discriminator: AmpStats,
 }
 
 /// The locomotion task over a batch of environments.
@@ -453,13 +448,9 @@ impl LocomotionEnv {
             return Ok(None);
         };
         let style_reward = p.take_mean_style();
-        let stats = p.update()?;
         Ok(Some(AmpLog {
             style_reward,
-            loss: stats.loss,
-            grad_penalty: stats.grad_penalty,
-            d_reference: stats.d_reference,
-            d_policy: stats.d_policy,
+            discriminator: p.update()?,
         }))
     }
 

@@ -373,11 +373,12 @@ fn an_amp_run_trains_its_discriminator_checkpoints_it_and_resumes() {
         let amp = l.amp.expect("an AMP run logs its discriminator");
         let style = amp.style_reward.unwrap();
         assert!((0.0..=1.0).contains(&style), "{amp:?}");
-        assert!(amp.loss.is_finite() && amp.grad_penalty >= 0.0, "{amp:?}");
+        let d = amp.discriminator;
+        assert!(d.loss.is_finite() && d.grad_penalty >= 0.0, "{amp:?}");
     }
     // The discriminator learns: its loss falls.
-    let (first, last) = (log[0].amp.unwrap(), log[3].amp.unwrap());
-    assert!(last.loss < first.loss, "{first:?} → {last:?}");
+    let loss = |u: usize| log[u].amp.unwrap().discriminator.loss;
+    assert!(loss(3) < loss(0), "{} → {}", loss(0), loss(3));
     // Its state is in the checkpoint, beside the policy's.
     let tensors = candle_core::safetensors::load(
         run::RunDir::new(&a).checkpoint(),

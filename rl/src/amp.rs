@@ -206,9 +206,11 @@ impl Discriminator {
 
     /// The style reward r^AMP of each row.
     pub fn reward(&self, x: &[f32]) -> Result<Vec<f32>> {
-        let (d, _) = self.forward(&self.rows(x)?)?;
-        let d: Vec<f64> = d.to_dtype(DType::F64)?.to_vec1()?;
-        Ok(d.into_iter().map(|d| style_reward(d) as f32).collect())
+        Ok(self
+            .score(x)?
+            .into_iter()
+            .map(|d| style_reward(d) as f32)
+            .collect())
     }
 
     /// D of each row.

@@ -88,6 +88,28 @@ pub fn matrix_to_rpy(m: &M3) -> V3 {
     }
 }
 
+/// Rotation matrix of a unit quaternion (x, y, z, w), the order of
+/// [`crate::SensorFrame::base_quat`].
+pub fn quat_to_matrix([x, y, z, w]: [f64; 4]) -> M3 {
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
 /// Rotation by `angle` about the unit `axis` (Rodrigues).
 pub fn axis_angle(axis: V3, angle: f64) -> M3 {
     let (s, c) = angle.sin_cos();

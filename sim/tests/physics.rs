@@ -514,27 +514,6 @@ fn bad_targets_are_rejected_with_the_field_named() {
     assert!(err.contains("link.pelvis.mass"), "{err}");
 }
 
-/// Rotation matrix of a unit quaternion (x, y, z, w).
-fn quat_matrix([x, y, z, w]: [f64; 4]) -> [[f64; 3]; 3] {
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-}
-
 #[test]
 fn forward_kinematics_places_the_feet_where_the_simulator_has_them() {
     // Free G1 under random targets for 1.5 s (it tumbles: the base turns
@@ -561,7 +540,7 @@ fn forward_kinematics_places_the_feet_where_the_simulator_has_them() {
         }
         let q: Vec<f64> = f.q.iter().map(|&v| v as f64).collect();
         let frames = e.model().body_frames(&q).unwrap();
-        let rot = quat_matrix(f.base_quat.map(|v| v as f64));
+        let rot = sim::math::quat_to_matrix(f.base_quat.map(|v| v as f64));
         for (foot, &b) in e.foot_positions().iter().zip(&e.model().feet) {
             let p = frames[b].pos;
             for k in 0..3 {
