@@ -149,6 +149,9 @@ function cellText(c, col) {
   if (typeof c === "string") return c;
   if (typeof c === "number") return Number.isInteger(c) && col.digits === 0 ? String(c) : num(c, col.digits);
   if (typeof c === "object" && "mean" in c) return `${num(c.mean, col.digits)} ± ${num(c.sd, col.digits)}`;
+  // A percentage change (signed) and a value with significance stars.
+  if (typeof c === "object" && "percent" in c) return `${c.percent > 0 ? "+" : ""}${num(c.percent, 1)} %`;
+  if (typeof c === "object" && "mark" in c) return `${cellText(c.value, col)}${c.mark}`;
   return String(c);
 }
 

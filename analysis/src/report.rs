@@ -30,7 +30,9 @@ pub enum Cell {
     /// Mean ± s.d. across seeds.
     MeanSd(MeanSd),
     /// A percentage change: signed, one decimal in LaTeX as the paper
-    /// prints them (`$-6.8\%$`, `$+8.2\%$`), three in CSV.
+    /// prints them (`$-6.8\%$`, `$+8.2\%$`), three in CSV; `{"percent": x}`
+    /// in JSON, so that a reader can tell it from the column's own unit.
+    #[serde(serialize_with = "percent_json")]
     Percent(f64),
     /// A value with a LaTeX superscript, e.g. significance stars
     /// (`$0.4222^{*}$`); CSV writes the value alone.
@@ -42,6 +44,13 @@ pub enum Cell {
     },
     /// Nothing to report (no episode qualified).
     Missing,
+}
+
+fn percent_json<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(1))?;
+    m.serialize_entry("percent", x)?;
+    m.end()
 }
 
 impl Cell {
@@ -197,6 +206,8 @@ pub struct Table {
     /// Footnotes under the closing rule, as LaTeX (e.g. what the stars
     /// mean); not in the CSV.
     pub notes: Vec<String>,
+    /// Rows that LaTeX sets a `\hline` above (groups of rows).
+    pub rules: Vec<usize>,
 }
 
 fn csv_field(s: &str) -> String {
@@ -425,6 +436,9 @@ impl Table {
         let best = self.best_cells();
         let missing = Cell::Missing;
         for (r, row) in self.rows.iter().enumerate() {
+            if self.rules.contains(&r) {
+                out += "\\hline\n";
+            }
             let style = self.styles.get(&r);
             let cells: Vec<String> = shown
                 .iter()
@@ -681,6 +695,7 @@ mod tests {
                 "$^{*}p<0.05$, $^{**}p<0.01$, $^{***}p<0.001$ (paired $t$-test vs.\\ baseline)."
                     .into(),
             ],
+            ..Default::default()
         }
     }
 
@@ -718,6 +733,11 @@ mod tests {
             Some("Full vs. baseline,-6.767,,,-9.717,,,-13.175,,,-15.213,,")
         );
         assert!(!csv.contains("textit") && !csv.contains('*'));
+        // JSON keeps the marks and tells a percentage from the column's unit.
+        let json = serde_json::to_value(&t).unwrap();
+        assert_eq!(json["rows"][2][3]["mark"], "*", "{}", json["rows"][2]);
+        assert_eq!(json["rows"][2][3]["value"]["mean"], 0.4222);
+        assert!((json["rows"][5][1]["percent"].as_f64().unwrap() + 6.767).abs() < 1e-3);
     }
 
     #[test]
@@ -802,6 +822,7 @@ mod tests {
             notes: vec![
                 "Commanded speeds in m/s. VB: velocity band; PW: positive-work penalty.".into(),
             ],
+            ..Default::default()
         };
         let golden = include_str!("../tests/golden/appd2_tabular.tex");
         assert_eq!(format!("{}\n", tabular(&t.to_latex())), golden);

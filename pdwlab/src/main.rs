@@ -213,7 +213,7 @@ enum Command {
         study: i64,
         /// Table: one of the names `GET /api/studies/ID/tables` lists (appd1, appd2, summary,
         /// cot_vs_baseline, speed_matched, tilt_sweep, joint_phase, work_share, omni_direction,
-        /// omni_forward, factorial, permanent_tilt, apparch, push_recovery, emergence,
+        /// omni_forward, factorial, permanent_tilt, sim2real, apparch, push_recovery, emergence,
         /// emergence_vs_baseline).
         #[arg(long)]
         table: String,

@@ -50,7 +50,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 16] = [
+pub const TABLES: [(&str, &str); 17] = [
     (
         "appd1",
         "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
@@ -124,6 +124,12 @@ pub const TABLES: [(&str, &str); 16] = [
         "Table permanent_tilt: per commanded speed, CoT of the first condition and of each \
          other (e.g. the permanent 5° tilt), the CoT change and the changes in tracking error \
          and gait symmetry (across-seed means; CoT over episodes of at least 0.5 m)",
+    ),
+    (
+        "sim2real",
+        "Table sim2real: the 2 × 2 conditions under deployment conditions in simulation: CoT \
+         of the random-command and of the forward-command episodes, tracking error, and per \
+         AMP level the reduction of Ours against Baseline",
     ),
     (
         "apparch",
@@ -456,6 +462,7 @@ pub fn build(
         "appd2" => Some(appd2(study, labels, &groups, &speeds, inputs.full)),
         "permanent_tilt" => Some(permanent_tilt(study, labels, &groups, &speeds)),
         "apparch" => Some(apparch(study, labels, inputs.episodes)),
+        "sim2real" => Some(sim2real(study, labels, inputs)),
         "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
         "joint_phase" => Some(joint_phase(study, labels, inputs.episodes)),
         "work_share" => Some(work_share(study, labels, inputs.episodes)),
@@ -562,6 +569,7 @@ fn appd1(
         notes: vec![
             "$^{*}p<0.05$, $^{**}p<0.01$, $^{***}p<0.001$ (paired $t$-test vs.\\ baseline).".into(),
         ],
+        ..Default::default()
     }
 }
 
@@ -619,6 +627,7 @@ fn appd2(
         rows,
         styles: highlight_full(labels, full),
         notes: vec!["Commanded speeds in m/s.".into()],
+        ..Default::default()
     }
 }
 
@@ -686,35 +695,122 @@ fn permanent_tilt(
     }
 }
 
+/// Each (condition, seed)'s mean of record field `key` over its episodes
+/// of `protocol` that have it (a boolean counts as 0 or 1).
+fn per_seed_mean(
+    episodes: &[StudyEpisode],
+    protocol: &str,
+    key: &str,
+) -> BTreeMap<(String, u64), f64> {
+    let mut per: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| e.row.protocol == protocol) {
+        let v = e.row.record.get(key).and_then(|v| match v {
+            Value::Bool(b) => Some(if *b { 1.0 } else { 0.0 }),
+            v => v.as_f64().filter(|x| x.is_finite()),
+        });
+        if let Some(v) = v {
+            per.entry((e.condition.clone(), e.seed))
+                .or_default()
+                .push(v);
+        }
+    }
+    per.into_iter()
+        .filter_map(|(k, v)| mean(&v).map(|m| (k, m)))
+        .collect()
+}
+
+/// Table sim2real (Sec. V-E): the four conditions of the 2 × 2 design
+/// under deployment conditions in simulation: CoT over the random-command
+/// episodes and over the forward-command ones, and the tracking error of
+/// the random commands (mean ± s.d. across seeds); per AMP level the row
+/// Δ = 100 (Baseline − Ours) / Baseline of the across-seed means, positive
+/// where the curriculum lowers the value, as the paper prints it.
+fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table {
+    let metrics = [
+        per_seed_mean(inputs.episodes, OMNI_RANDOM, "cot"),
+        per_seed_mean(inputs.episodes, FORWARD_PHASE, "cot"),
+        per_seed_mean(inputs.episodes, OMNI_RANDOM, "tracking_error"),
+    ];
+    let of = |m: &BTreeMap<(String, u64), f64>, id: &str| -> Vec<f64> {
+        m.iter()
+            .filter(|((c, _), _)| c == id)
+            .map(|(_, v)| *v)
+            .collect()
+    };
+    let cell_of = |f: (bool, bool)| {
+        labels
+            .iter()
+            .find(|(id, _)| inputs.factors.get(id) == Some(&f))
+    };
+    let mut rows = Vec::new();
+    let mut styles = BTreeMap::new();
+    let mut rules = Vec::new();
+    for amp in [false, true] {
+        let (Some(base), Some(ours)) = (cell_of((false, amp)), cell_of((true, amp))) else {
+            continue;
+        };
+        if !rows.is_empty() {
+            rules.push(rows.len());
+        }
+        for (id, label) in [base, ours] {
+            let mut row = vec![Cell::Text(label.clone())];
+            row.extend(metrics.iter().map(|m| ms(&of(m, id))));
+            rows.push(row);
+        }
+        let mut delta = vec![Cell::Text("Δ".into())];
+        delta.extend(metrics.iter().map(|m| {
+            mean(&of(m, &base.0))
+                .zip(mean(&of(m, &ours.0)))
+                .and_then(|(b, o)| percent_change(b, o).ok())
+                .map_or(Cell::Missing, |p| Cell::Percent(-p))
+        }));
+        styles.insert(rows.len(), RowStyle::Summary);
+        rows.push(delta);
+    }
+    Table {
+        name: format!("{study}_sim2real"),
+        caption: format!(
+            "{study}: deployment-condition CoT in simulation (mean ± s.d. across seeds; random \
+             commands, forward commands v_x* ~ U(0.4, 1.6) m/s; Δ: reduction of Ours against \
+             Baseline in %)"
+        ),
+        columns: vec![
+            Column::new("condition", "Method", 0),
+            Column::mean_sd("cot_random", "CoT, random cmd.\\ $\\downarrow$", 3).lower_is_better(),
+            Column::mean_sd("cot_forward", "CoT, forward cmd.\\ $\\downarrow$", 3)
+                .lower_is_better(),
+            Column::mean_sd("tracking_error", "Vel.\\ err.\\ $\\downarrow$", 3).lower_is_better(),
+        ],
+        rows,
+        styles,
+        rules,
+        ..Default::default()
+    }
+}
+
 /// Table apparch: raw overall-command values of the omnidirectional
 /// random-command episodes per condition: each seed's mean CoT (episodes of
 /// at least 0.5 m), tracking error and stuck fraction (moving commands),
 /// then mean ± s.d. across seeds.
 fn apparch(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
-    let mut per: BTreeMap<(String, u64), [Vec<f64>; 3]> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == OMNI_RANDOM) {
-        let p = per.entry((e.condition.clone(), e.seed)).or_default();
-        p[0].extend(field(&e.row.record, "cot"));
-        p[1].extend(field(&e.row.record, "tracking_error"));
-        if let Some(stuck) = e.row.record.get("stuck").and_then(Value::as_bool) {
-            p[2].push(if stuck { 1.0 } else { 0.0 });
-        }
-    }
+    let cot = per_seed_mean(episodes, OMNI_RANDOM, "cot");
+    let tracking = per_seed_mean(episodes, OMNI_RANDOM, "tracking_error");
+    let stuck = per_seed_mean(episodes, OMNI_RANDOM, "stuck");
+    let of = |m: &BTreeMap<(String, u64), f64>, id: &str| -> Vec<f64> {
+        m.iter()
+            .filter(|((c, _), _)| c == id)
+            .map(|(_, v)| *v)
+            .collect()
+    };
     let rows = labels
         .iter()
         .map(|(id, label)| {
-            let of = |k: usize| -> Vec<f64> {
-                per.iter()
-                    .filter(|((c, _), _)| c == id)
-                    .filter_map(|(_, v)| mean(&v[k]))
-                    .collect()
-            };
             vec![
                 Cell::Text(label.clone()),
-                Cell::Count(of(0).len() as i64),
-                ms(&of(0)),
-                ms(&of(1)),
-                ms(&of(2)),
+                Cell::Count(of(&cot, id).len() as i64),
+                ms(&of(&cot, id)),
+                ms(&of(&tracking, id)),
+                ms(&of(&stuck, id)),
             ]
         })
         .collect();
@@ -1680,6 +1776,77 @@ mod tests {
         assert!(
             t.to_latex()
                 .contains("\\multicolumn{5}{l}{\\footnotesize CoT is the raw")
+        );
+    }
+
+    #[test]
+    fn sim2real_places_the_four_conditions_and_reports_the_curriculums_reduction() {
+        let labels: Vec<(String, String)> = [
+            ("baseline", "Baseline"),
+            ("ours", "Ours"),
+            ("baseline-amp", "Baseline + AMP"),
+            ("ours-amp", "Ours + AMP"),
+        ]
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+        let factors: BTreeMap<String, (bool, bool)> = [
+            ("baseline", (false, false)),
+            ("ours", (true, false)),
+            ("baseline-amp", (false, true)),
+            ("ours-amp", (true, true)),
+        ]
+        .iter()
+        .map(|(k, v)| (k.to_string(), *v))
+        .collect();
+        let mut eps = Vec::new();
+        for (cond, random, forward) in [
+            ("baseline", 0.60, 0.59),
+            ("ours", 0.58, 0.56),
+            ("baseline-amp", 0.56, 0.54),
+            ("ours-amp", 0.48, 0.49),
+        ] {
+            for seed in [1, 2] {
+                let jitter = 0.01 * seed as f64;
+                let mut e = ep(cond, seed, 0.0, 0, random + jitter, false);
+                e.row.protocol = OMNI_RANDOM.into();
+                eps.push(e);
+                let mut e = ep(cond, seed, 1.0, 0, forward + jitter, false);
+                e.row.protocol = FORWARD_PHASE.into();
+                eps.push(e);
+            }
+        }
+        let none = BTreeMap::new();
+        let t = build(
+            "sim2real",
+            "omni",
+            &labels,
+            &Inputs {
+                episodes: &eps,
+                curves: &[],
+                tilts: &none,
+                factors: &factors,
+                full: None,
+            },
+        )
+        .unwrap();
+        assert_eq!(t.rows.len(), 6);
+        assert_eq!(t.rows[3][0], Cell::Text("Baseline + AMP".into()));
+        let Cell::MeanSd(c) = t.rows[4][1] else {
+            panic!("{:?}", t.rows[4])
+        };
+        assert!((c.mean - 0.495).abs() < 1e-12);
+        // Δ = 100 (Baseline − Ours) / Baseline of the means: (0.615 − 0.595) / 0.615.
+        let Cell::Percent(d) = t.rows[2][1] else {
+            panic!("{:?}", t.rows[2])
+        };
+        assert!((d - 100.0 * 0.02 / 0.615).abs() < 1e-9, "{d}");
+        let tex = t.to_latex();
+        assert!(tex.contains("\\textit{$+3.3\\%$}"), "{tex}");
+        assert!(tex.contains("\\hline\nBaseline + AMP"), "{tex}");
+        assert!(
+            tex.contains("Ours + AMP & $\\mathbf{0.495{\\pm}0.007}$"),
+            "{tex}"
         );
     }
 
