@@ -228,12 +228,39 @@ fn fixed(x: f64, digits: usize) -> String {
     }
 }
 
-/// Text as LaTeX: special characters escaped, and "vs. " with the
-/// inter-word space the paper writes after it (`vs.\ `).
+/// LaTeX for the symbols our captions and labels use, so that the output
+/// compiles under pdflatex without Unicode input support.
+const SYMBOLS: [(char, &str); 17] = [
+    ('±', "$\\pm$"),
+    ('×', "$\\times$"),
+    ('°', "$^{\\circ}$"),
+    ('−', "$-$"),
+    ('–', "--"),
+    ('θ', "$\\theta$"),
+    ('σ', "$\\sigma$"),
+    ('β', "$\\beta$"),
+    ('η', "$\\eta$"),
+    ('ω', "$\\omega$"),
+    ('π', "$\\pi$"),
+    ('Δ', "$\\Delta$"),
+    ('⁺', "$^{+}$"),
+    ('⁻', "$^{-}$"),
+    ('≥', "$\\geq$"),
+    ('→', "$\\rightarrow$"),
+    ('∈', "$\\in$"),
+];
+
+/// Text as LaTeX: special characters escaped, the symbols of [`SYMBOLS`]
+/// as math, and "vs. " with the inter-word space the paper writes after it
+/// (`vs.\ `).
 fn latex_escape(s: &str) -> String {
     let s = s.replace("vs. ", "vs.\u{0} ");
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
+        if let Some((_, tex)) = SYMBOLS.iter().find(|(u, _)| *u == c) {
+            out.push_str(tex);
+            continue;
+        }
         match c {
             '&' | '%' | '$' | '#' | '_' | '{' | '}' => {
                 out.push('\\');
@@ -542,6 +569,11 @@ mod tests {
             "{tex}"
         );
         assert!(tex.contains("Slope, VB & 0 & -- \\\\"), "{tex}");
+        // Symbols become LaTeX math, so pdflatex needs no Unicode input.
+        assert_eq!(
+            latex_escape("CoT⁺ ± s.d., 5° tilt, Δ ≥ 0"),
+            "CoT$^{+}$ $\\pm$ s.d., 5$^{\\circ}$ tilt, $\\Delta$ $\\geq$ 0"
+        );
         assert!(tex.starts_with("\\begin{table}") && tex.ends_with("\\end{table}\n"));
         assert!(tex.contains("\\label{tab:summary}"), "{tex}");
         // The paper's style: \hline rules, no booktabs.

@@ -1729,7 +1729,7 @@ mod tests {
         let tex = t.to_latex();
         assert!(
             tex.contains(
-                "1.0 & Permanent 5° tilt & 0.4400 & 0.4536 & $+3.1\\%$ & $+80.0\\%$ & $-10.0\\%$"
+                "1.0 & Permanent 5$^{\\circ}$ tilt & 0.4400 & 0.4536 & $+3.1\\%$ & $+80.0\\%$ & $-10.0\\%$"
             ),
             "{tex}"
         );
