@@ -92,6 +92,8 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         ("cot_vs_baseline", "csv"),
         ("appd1", "latex"),
         ("appd2", "csv"),
+        // A paper name for one of ours (joint_phase).
+        ("appjoint2", "latex"),
         ("speed_matched", "csv"),
         ("emergence", "csv"),
         ("emergence_vs_baseline", "latex"),

@@ -338,9 +338,15 @@ async fn list_tables(
     let list: Vec<_> = tables::TABLES
         .iter()
         .map(|(name, what)| {
+            let paper: Vec<&str> = tables::PAPER_NAMES
+                .iter()
+                .filter(|(_, ours)| ours == name)
+                .map(|(p, _)| *p)
+                .collect();
             json!({
                 "name": name,
                 "description": what,
+                "paper_names": paper,
                 "csv": format!("/api/studies/{id}/tables/{name}?format=csv"),
                 "latex": format!("/api/studies/{id}/tables/{name}?format=latex"),
             })
@@ -364,17 +370,16 @@ async fn get_table(
     require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     let detail = s.store.study(id).await?;
-    if !tables::TABLES.iter().any(|(n, _)| *n == name) {
-        return Err(ServerError::not_found("table", &name));
-    }
-    let records = StudyRecords::load(&s.store, id, tables::needs_curves(&name)).await?;
+    // The paper's names (appf1, omni, …) are accepted as well as ours.
+    let name = tables::resolve(&name).ok_or_else(|| ServerError::not_found("table", &name))?;
+    let records = StudyRecords::load(&s.store, id, tables::needs_curves(name)).await?;
     let table = tables::build(
-        &name,
+        name,
         &detail.info.name,
         &detail.condition_labels,
         &records.inputs(),
     )
-    .ok_or_else(|| ServerError::not_found("table", &name))?;
+    .ok_or_else(|| ServerError::not_found("table", name))?;
     let (body, kind, ext) = match q.format.as_deref().unwrap_or("json") {
         "csv" => (table.to_csv(), "text/csv; charset=utf-8", "csv"),
         "latex" | "tex" => (

@@ -44,6 +44,30 @@ pub struct Inputs<'a> {
     pub full: Option<&'a str>,
 }
 
+/// The paper's names of tables this module builds under another name
+/// (one table of ours holds both appf1 and appf2).
+pub const PAPER_NAMES: [(&str, &str); 4] = [
+    ("omni", "omni_forward"),
+    ("appf1", "omni_direction"),
+    ("appf2", "omni_direction"),
+    ("appjoint2", "joint_phase"),
+];
+
+/// The table a requested name stands for: ours, or a paper name's
+/// (`appf1` → `omni_direction`); None for an unknown name.
+pub fn resolve(name: &str) -> Option<&'static str> {
+    TABLES
+        .iter()
+        .map(|(n, _)| *n)
+        .find(|n| *n == name)
+        .or_else(|| {
+            PAPER_NAMES
+                .iter()
+                .find(|(paper, _)| *paper == name)
+                .map(|(_, ours)| *ours)
+        })
+}
+
 /// Whether table `name` reads the training curves.
 pub fn needs_curves(name: &str) -> bool {
     name.starts_with("emergence")
@@ -1848,6 +1872,24 @@ mod tests {
             tex.contains("Ours + AMP & $\\mathbf{0.495{\\pm}0.007}$"),
             "{tex}"
         );
+    }
+
+    #[test]
+    fn the_papers_table_names_resolve_to_ours() {
+        assert_eq!(resolve("appf1"), Some("omni_direction"));
+        assert_eq!(resolve("appf2"), Some("omni_direction"));
+        assert_eq!(resolve("omni"), Some("omni_forward"));
+        assert_eq!(resolve("appjoint2"), Some("joint_phase"));
+        assert_eq!(resolve("appd1"), Some("appd1"));
+        assert_eq!(resolve("nope"), None);
+        // Every name resolves to a table `build` knows.
+        for (name, _) in TABLES.iter().chain(PAPER_NAMES.iter()) {
+            let t = resolve(name).unwrap();
+            assert!(
+                build(t, "s", &labels(), &inputs(&[], None)).is_some(),
+                "{name}"
+            );
+        }
     }
 
     #[test]
