@@ -130,6 +130,12 @@ impl EpisodeSummary {
         })
     }
 
+    /// Positive work ratio W⁺ / (W⁺ + W⁻) (Sec. IV-D); None without work.
+    pub fn positive_work_ratio(&self) -> Option<f64> {
+        let total = self.work_pos + self.work_neg;
+        (total > 0.0).then(|| self.work_pos / total)
+    }
+
     /// Gait symmetry min(T̄_L, T̄_R) / max(T̄_L, T̄_R) (Sec. IV-D); None
     /// when neither foot ever touched down.
     pub fn gait_symmetry(&self) -> Option<f64> {

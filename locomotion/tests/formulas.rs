@@ -362,6 +362,8 @@ fn episode_cot_split_and_gait_symmetry() {
     assert!(close(p, 300.0 / mgd, 1e-12) && close(n, 200.0 / mgd, 1e-12));
     assert!(close(p + n, e.cot().unwrap(), 1e-12));
     assert!(close(e.gait_symmetry().unwrap(), 0.5, 1e-12));
+    // W⁺ / (W⁺ + W⁻), whatever the distance; undefined without work.
+    assert!(close(e.positive_work_ratio().unwrap(), 0.6, 1e-12));
     // Under 0.5 m the episode is excluded from CoT.
     e.distance = 0.49;
     assert!(e.cot().is_none() && e.cot_split().is_none());
@@ -370,6 +372,8 @@ fn episode_cot_split_and_gait_symmetry() {
     assert_eq!(e.gait_symmetry(), Some(0.0));
     e.stance_mean = [0.0, 0.0];
     assert_eq!(e.gait_symmetry(), None);
+    (e.work_pos, e.work_neg) = (0.0, 0.0);
+    assert_eq!(e.positive_work_ratio(), None);
 }
 
 #[test]

@@ -89,7 +89,8 @@ pub const TABLES: [(&str, &str); 17] = [
     (
         "summary",
         "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
-         its positive/negative split, gait symmetry (mean ± s.d. across seeds)",
+         its positive/negative split, gait symmetry, positive work ratio W⁺/(W⁺ + W⁻) (mean ± \
+         s.d. across seeds)",
     ),
     (
         "cot_vs_baseline",
@@ -182,6 +183,7 @@ struct SeedMeans {
     cot_pos: Vec<f64>,
     cot_neg: Vec<f64>,
     symmetry: Vec<f64>,
+    positive_ratio: Vec<f64>,
 }
 
 fn mean(xs: &[f64]) -> Option<f64> {
@@ -225,6 +227,7 @@ fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
         g.cot_pos.extend(mean(&all("cot_pos")));
         g.cot_neg.extend(mean(&all("cot_neg")));
         g.symmetry.extend(mean(&all("gait_symmetry")));
+        g.positive_ratio.extend(mean(&all("positive_work_ratio")));
     }
     out
 }
@@ -310,6 +313,7 @@ pub fn build(
                 Column::mean_sd("cot_pos", "CoT$^+$", 3).lower_is_better(),
                 Column::mean_sd("cot_neg", "CoT$^-$", 3).lower_is_better(),
                 Column::mean_sd("gait_symmetry", "Symmetry", 2).higher_is_better(),
+                Column::mean_sd("positive_work_ratio", "$W^+/(W^+{+}W^-)$", 3),
             ];
             let mut rows = Vec::new();
             for (id, label) in labels {
@@ -329,6 +333,7 @@ pub fn build(
                         ms(&g.cot_pos),
                         ms(&g.cot_neg),
                         ms(&g.symmetry),
+                        ms(&g.positive_ratio),
                     ]);
                 }
             }
@@ -1492,7 +1497,7 @@ mod tests {
                 record: json!({
                     "terminated": fell, "tracking_error": 0.1, "mean_speed": speed,
                     "cot": cot, "cot_pos": cot * 0.6, "cot_neg": cot * 0.4,
-                    "gait_symmetry": 0.9,
+                    "gait_symmetry": 0.9, "positive_work_ratio": 0.6,
                 }),
             },
         }
@@ -1540,6 +1545,10 @@ mod tests {
             panic!()
         };
         assert!((surv.mean - 0.75).abs() < 1e-12);
+        assert_eq!(
+            row[10],
+            Cell::MeanSd(analysis::describe::MeanSd { mean: 0.6, sd: 0.0 })
+        );
     }
 
     #[test]

@@ -367,6 +367,7 @@ pub fn episode_record(e: &EpisodeSummary, sagittal: bool) -> Value {
         obj.insert("cot_pos".into(), num(split.map(|s| s.0)));
         obj.insert("cot_neg".into(), num(split.map(|s| s.1)));
         obj.insert("gait_symmetry".into(), num(e.gait_symmetry()));
+        obj.insert("positive_work_ratio".into(), num(e.positive_work_ratio()));
         // Stuck (Sec. IV-D "Stuck and Tracking Rates": no progress on the
         // command). The paper gives no threshold: a moving command (≥ 0.3
         // m/s) realised at under half its speed is stuck; null otherwise.
