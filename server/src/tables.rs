@@ -186,6 +186,13 @@ struct SeedMeans {
     positive_ratio: Vec<f64>,
 }
 
+impl SeedMeans {
+    /// The across-seed mean CoT.
+    fn cot_mean(&self) -> Option<f64> {
+        mean(&self.cot.values().copied().collect::<Vec<_>>())
+    }
+}
+
 fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
@@ -574,7 +581,7 @@ fn appd1(
             let m = |id: &str| {
                 groups
                     .get(&(id.to_string(), s))
-                    .and_then(|g| mean(&g.cot.values().copied().collect::<Vec<_>>()))
+                    .and_then(SeedMeans::cot_mean)
             };
             let change = m(base)
                 .zip(m(full))
@@ -695,7 +702,6 @@ fn permanent_tilt(
             let Some(c) = groups.get(&(id.clone(), s)) else {
                 continue;
             };
-            let cots = |g: &SeedMeans| mean(&g.cot.values().copied().collect::<Vec<_>>());
             let change = |a: Option<f64>, b: Option<f64>| {
                 a.zip(b)
                     .and_then(|(a, b)| percent_change(a, b).ok())
@@ -704,9 +710,9 @@ fn permanent_tilt(
             rows.push(vec![
                 Cell::Number(s as f64 / 1000.0),
                 Cell::Text(label.clone()),
-                number(cots(r)),
-                number(cots(c)),
-                change(cots(r), cots(c)),
+                number(r.cot_mean()),
+                number(c.cot_mean()),
+                change(r.cot_mean(), c.cot_mean()),
                 change(mean(&r.tracking), mean(&c.tracking)),
                 change(mean(&r.symmetry), mean(&c.symmetry)),
             ]);
@@ -748,6 +754,14 @@ fn per_seed_mean(
         .collect()
 }
 
+/// Condition `id`'s per-seed values of a [`per_seed_mean`] map.
+fn seed_values(m: &BTreeMap<(String, u64), f64>, id: &str) -> Vec<f64> {
+    m.iter()
+        .filter(|((c, _), _)| c == id)
+        .map(|(_, v)| *v)
+        .collect()
+}
+
 /// Table sim2real (Sec. V-E): the four conditions of the 2 × 2 design
 /// under deployment conditions in simulation: CoT over the random-command
 /// episodes and over the forward-command ones, and the tracking error of
@@ -760,12 +774,6 @@ fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table 
         per_seed_mean(inputs.episodes, FORWARD_PHASE, "cot"),
         per_seed_mean(inputs.episodes, OMNI_RANDOM, "tracking_error"),
     ];
-    let of = |m: &BTreeMap<(String, u64), f64>, id: &str| -> Vec<f64> {
-        m.iter()
-            .filter(|((c, _), _)| c == id)
-            .map(|(_, v)| *v)
-            .collect()
-    };
     let cell_of = |f: (bool, bool)| {
         labels
             .iter()
@@ -783,13 +791,13 @@ fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table 
         }
         for (id, label) in [base, ours] {
             let mut row = vec![Cell::Text(label.clone())];
-            row.extend(metrics.iter().map(|m| ms(&of(m, id))));
+            row.extend(metrics.iter().map(|m| ms(&seed_values(m, id))));
             rows.push(row);
         }
         let mut delta = vec![Cell::Text("Δ".into())];
         delta.extend(metrics.iter().map(|m| {
-            mean(&of(m, &base.0))
-                .zip(mean(&of(m, &ours.0)))
+            mean(&seed_values(m, &base.0))
+                .zip(mean(&seed_values(m, &ours.0)))
                 .and_then(|(b, o)| percent_change(b, o).ok())
                 .map_or(Cell::Missing, |p| Cell::Percent(-p))
         }));
@@ -825,21 +833,15 @@ fn apparch(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) 
     let cot = per_seed_mean(episodes, OMNI_RANDOM, "cot");
     let tracking = per_seed_mean(episodes, OMNI_RANDOM, "tracking_error");
     let stuck = per_seed_mean(episodes, OMNI_RANDOM, "stuck");
-    let of = |m: &BTreeMap<(String, u64), f64>, id: &str| -> Vec<f64> {
-        m.iter()
-            .filter(|((c, _), _)| c == id)
-            .map(|(_, v)| *v)
-            .collect()
-    };
     let rows = labels
         .iter()
         .map(|(id, label)| {
             vec![
                 Cell::Text(label.clone()),
-                Cell::Count(of(&cot, id).len() as i64),
-                ms(&of(&cot, id)),
-                ms(&of(&tracking, id)),
-                ms(&of(&stuck, id)),
+                Cell::Count(seed_values(&cot, id).len() as i64),
+                ms(&seed_values(&cot, id)),
+                ms(&seed_values(&tracking, id)),
+                ms(&seed_values(&stuck, id)),
             ]
         })
         .collect();
