@@ -530,11 +530,6 @@ impl MotionPrior {
         })
     }
 
-    /// Size of Φ.
-    pub fn feature_dim(&self) -> usize {
-        self.features.dim()
-    }
-
     /// Sets Φ(s) of every environment from its frame (after a reset).
     pub fn observe<'a>(&mut self, frames: impl Iterator<Item = &'a SensorFrame>) -> Result<()> {
         self.current.clear();

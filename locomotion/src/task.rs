@@ -14,6 +14,7 @@ use rl::amp::{AmpConfig, AmpStats};
 use rl::history::HistoryStack;
 use rl::{StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
+use sim::math::quat_to_matrix;
 use sim::{Batch, Randomization, Robot, SimConfig, tilted_gravity};
 
 use crate::amp::{Clip, MotionPrior};
@@ -264,13 +265,8 @@ fn f64x3(v: [f32; 3]) -> [f64; 3] {
 
 /// Nominal gravity direction (0, 0, −1) in the body frame of quaternion (x, y, z, w).
 fn nominal_gravity_body(q: [f32; 4]) -> [f64; 3] {
-    let [x, y, z, w] = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
     // Third row of R(q) is R^T e_z; the body-frame image of −e_z is −(R^T e_z).
-    [
-        -(2.0 * (x * z - w * y)),
-        -(2.0 * (y * z + w * x)),
-        -(1.0 - 2.0 * (x * x + y * y)),
-    ]
+    quat_to_matrix(q.map(|v| v as f64))[2].map(|v| -v)
 }
 
 impl LocomotionEnv {

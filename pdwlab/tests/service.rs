@@ -10,33 +10,35 @@ use std::time::Duration;
 use common::*;
 use serde_json::{Value, json};
 
-#[test]
-fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
-    let data = temp_dir("e2e");
+/// `pdwlab up` on `data` with two workers, submitting `study` at smoke scale
+/// with `extra` arguments, until every run has ended; asserts it succeeded
+/// and returns its standard output.
+fn up_smoke(data: &std::path::Path, study: &std::path::Path, extra: &[&str]) -> String {
     let out = Command::new(BIN)
         .args(["up", "--data", data.to_str().unwrap(), "--workers", "2"])
         .args(["--bind", "127.0.0.1:0", "--threads", "1"])
-        .args([
-            "--submit",
-            forward_toml().to_str().unwrap(),
-            "--scale",
-            "smoke",
-        ])
-        .args([
-            "--conditions",
-            "flat,slope-vb-pw",
-            "--seeds",
-            "1,2",
-            "--exit-when-done",
-        ])
+        .args(["--submit", study.to_str().unwrap(), "--scale", "smoke"])
+        .args(extra)
+        .arg("--exit-when-done")
         .env("RUST_LOG", "warn")
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+#[test]
+fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
+    let data = temp_dir("e2e");
+    let stdout = up_smoke(
+        &data,
+        &forward_toml(),
+        &["--conditions", "flat,slope-vb-pw", "--seeds", "1,2"],
     );
     assert!(
         stdout.contains("4 of 4 runs succeeded, 0 failed"),
@@ -139,25 +141,7 @@ fn the_omni_2x2_study_trains_its_amp_conditions_and_fills_the_factorial_table() 
     // Both factors at smoke scale: the AMP conditions train against the
     // built-in kinematic walk, and every cell of Table factorial is filled.
     let data = temp_dir("omni");
-    let out = Command::new(BIN)
-        .args(["up", "--data", data.to_str().unwrap(), "--workers", "2"])
-        .args(["--bind", "127.0.0.1:0", "--threads", "1"])
-        .args([
-            "--submit",
-            omni_toml().to_str().unwrap(),
-            "--scale",
-            "smoke",
-        ])
-        .args(["--seeds", "1,2", "--exit-when-done"])
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = up_smoke(&data, &omni_toml(), &["--seeds", "1,2"]);
     assert!(
         stdout.contains("8 of 8 runs succeeded, 0 failed"),
         "{stdout}"

@@ -148,16 +148,6 @@ impl Discriminator {
         })
     }
 
-    /// Row width.
-    pub fn input_dim(&self) -> usize {
-        self.input_dim
-    }
-
-    /// Settings.
-    pub fn config(&self) -> &AmpConfig {
-        &self.config
-    }
-
     fn rows(&self, x: &[f32]) -> Result<Tensor> {
         if x.is_empty() || !x.len().is_multiple_of(self.input_dim) {
             return Err(RlError::invalid(
@@ -286,7 +276,7 @@ impl Discriminator {
             let (loss, stats) = self.loss(&self.rows(&r)?, &self.rows(&p)?)?;
             if !stats.loss.is_finite() || !stats.grad_penalty.is_finite() {
                 return Err(RlError::NonFinite {
-                    update: self.adam_steps(),
+                    update: self.adam.step,
                     what: "discriminator loss",
                 });
             }
@@ -304,10 +294,6 @@ impl Discriminator {
             d_reference: sum.d_reference / k,
             d_policy: sum.d_policy / k,
         })
-    }
-
-    fn adam_steps(&self) -> u64 {
-        self.adam.step
     }
 
     /// The whole state as named tensors (weights, Adam moments, replay
