@@ -31,6 +31,12 @@ pub struct SimConfig {
     pub contact_threshold: f32,
     /// Whether joint position limits are enforced by the solver.
     pub joint_limits: bool,
+    /// Whether rapier linearises the Coriolis and gyroscopic forces into a
+    /// second mass matrix (its default) instead of taking them explicitly,
+    /// as MuJoCo's `implicitfast` integrator does. Explicit halves the
+    /// mass-matrix work of a step; PD damping and armature stay implicit
+    /// either way, and every physics test passes with it (issue 2).
+    pub implicit_coriolis: bool,
 }
 
 impl Default for SimConfig {
@@ -42,6 +48,7 @@ impl Default for SimConfig {
             gain_scale: 1.0,
             contact_threshold: 1.0,
             joint_limits: true,
+            implicit_coriolis: false,
         }
     }
 }
@@ -425,6 +432,7 @@ impl Env {
             // No hidden dissipation: rapier's default damping (0.1 per angular
             // DoF) would absorb work the torque sensors never see.
             m.damping_mut().fill(0.0);
+            m.set_implicit_coriolis(config.implicit_coriolis);
             for (act, a) in actuators.iter().zip(&model.actuators) {
                 if let Some(link) = m.link(act.link_id) {
                     let i = link.assembly_id();

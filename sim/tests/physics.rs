@@ -180,12 +180,21 @@ fn fixed_base_in_the_air(config: SimConfig, seed: u64) -> Env {
 
 #[test]
 fn work_equals_energy_change_without_contacts() {
+    // With the Coriolis forces explicit (pdwlab's setting) and linearised
+    // into the mass matrix (rapier's default).
+    for implicit_coriolis in [false, true] {
+        work_equals_energy_change(SimConfig {
+            joint_limits: false,
+            implicit_coriolis,
+            ..SimConfig::default()
+        });
+    }
+}
+
+fn work_equals_energy_change(config: SimConfig) {
     // Fixed base in the air, no self contacts: every joule the actuators do
     // must show up as kinetic plus potential energy.
-    let config = SimConfig {
-        joint_limits: false,
-        ..SimConfig::default()
-    };
+    let implicit_coriolis = config.implicit_coriolis;
     let mut e = fixed_base_in_the_air(config, 3);
     let home = default_targets(&e);
     e.step(&home).unwrap(); // rapier fills in world mass properties on its first step
@@ -220,7 +229,10 @@ fn work_equals_energy_change_without_contacts() {
     }
     let (ke, pe) = e.energy();
     let de = ke + pe - ke0 - pe0;
-    eprintln!("work-energy: Σ τ q̇ Δt = {work:.4} J, ΔE = {de:.4} J, Σ|W| = {abs_work:.4} J");
+    eprintln!(
+        "work-energy (implicit Coriolis: {}): Σ τ q̇ Δt = {work:.4} J, ΔE = {de:.4} J, Σ|W| = {abs_work:.4} J",
+        implicit_coriolis
+    );
     assert!(
         de > 10.0,
         "the test must lift the limbs (ΔE = {de} J, Σ|W| = {abs_work} J)"
