@@ -555,6 +555,10 @@ impl Env {
             disp[i + 2] = -c[4];
         }
         mb.apply_displacements(&disp);
+        // The episode's rounding must not depend on the one before: rapier
+        // (patched) chooses per link how it solves contact rows from the
+        // rows it had in the previous step.
+        mb.clear_solve_history();
         mb.forward_kinematics(
             &self.world.bodies,
             free || self.model.root == RootMode::Fixed,
