@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use anyhow::{Result, bail};
 use serde::Serialize;
-use sim::{Batch, Randomization, SimConfig};
+use sim::{Batch, Engine, Randomization, SimConfig};
 
 /// Gain multiplier of the standing test: the nominal gains cannot hold the
 /// G1's torso open-loop, ×5 stands (as MuJoCo's G1 does).
@@ -20,6 +20,8 @@ struct SimBench {
     /// Median over repeats of one-second (or shorter) windows.
     repeats: usize,
     solver_iterations: usize,
+    /// The engine that stepped the robot (`auto` resolved).
+    engine: &'static str,
 }
 
 /// Runs `robot` standing under PD for `seconds` of wall time and reports the
@@ -33,19 +35,23 @@ pub fn sim(
     threads: usize,
     seconds: f64,
     control_steps: Option<usize>,
+    engine: &str,
     json: bool,
 ) -> Result<()> {
     if seconds.is_nan() || seconds <= 0.0 {
         bail!("--seconds must be positive, got {seconds}");
     }
+    let engine: Engine = engine.parse()?;
     let robot_desc = crate::robot_cmd::load_robot(robot)?;
     let config = SimConfig {
         gain_scale: STANDING_GAIN_SCALE,
+        engine,
         ..SimConfig::default()
     };
     let decimation = config.decimation;
     let solver_iterations = config.solver_iterations;
     let mut batch = Batch::new(&robot_desc, config, Randomization::none(), envs, 0, threads)?;
+    let engine = batch.env(0).engine().name();
     let home: Vec<f32> = batch
         .model()
         .actuators
@@ -87,13 +93,14 @@ pub fn sim(
         physics_steps_per_s_per_thread: median / threads as f64,
         repeats: windows,
         solver_iterations,
+        engine,
     };
     if json {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         println!(
-            "{}: {} envs on {} threads: {:.0} physics steps/s ({:.0} per thread), median of {} windows",
-            out.robot, envs, threads, median, out.physics_steps_per_s_per_thread, windows
+            "{} ({} engine): {} envs on {} threads: {:.0} physics steps/s ({:.0} per thread), median of {} windows",
+            out.robot, engine, envs, threads, median, out.physics_steps_per_s_per_thread, windows
         );
     }
     Ok(())

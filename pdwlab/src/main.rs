@@ -267,6 +267,10 @@ enum BenchCommand {
         /// (fixed work, for instruction-counting profilers such as callgrind).
         #[arg(long)]
         control_steps: Option<usize>,
+        /// Physics engine: auto (planar for robots held in the sagittal
+        /// plane, rapier otherwise), rapier or planar.
+        #[arg(long, default_value = "auto")]
+        engine: String,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -476,8 +480,9 @@ fn main() -> Result<()> {
                 threads,
                 seconds,
                 control_steps,
+                engine,
                 json,
-            } => bench::sim(&robot, envs, threads, seconds, control_steps, json),
+            } => bench::sim(&robot, envs, threads, seconds, control_steps, &engine, json),
             BenchCommand::Learn {
                 task,
                 policy,

@@ -19,9 +19,11 @@ pub use robot::{Robot, RobotDescription, RootMode};
 pub mod batch;
 pub mod env;
 pub mod model;
+mod planar;
+mod rapier_world;
 pub mod sensor;
 
 pub use batch::Batch;
-pub use env::{Env, Randomization, SimConfig, tilted_gravity};
+pub use env::{Engine, Env, Randomization, SimConfig, tilted_gravity};
 pub use model::Model;
 pub use sensor::SensorFrame;

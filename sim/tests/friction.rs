@@ -91,9 +91,17 @@ fn a_planar_multibody_foot_holds_on_a_five_degree_tilt() {
 /// a PD stance has no balance, which is the policy's job, not friction's.
 #[test]
 fn the_planar_g1_keeps_its_feet_on_a_small_tilt() {
+    // In rapier (where the fix above matters) and in the planar engine.
+    for engine in [sim::Engine::Rapier, sim::Engine::Planar] {
+        planar_g1_keeps_its_feet(engine);
+    }
+}
+
+fn planar_g1_keeps_its_feet(engine: sim::Engine) {
     let robot = Robot::by_name("g1_sagittal").expect("built-in robot");
     let config = SimConfig {
         gain_scale: 5.0,
+        engine,
         ..SimConfig::default()
     };
     let model = Arc::new(Model::resolve(&robot).expect("robot resolves"));
@@ -110,7 +118,7 @@ fn the_planar_g1_keeps_its_feet_on_a_small_tilt() {
         let f = e.step(&home).expect("steps");
         assert!(
             f.foot_contact.iter().all(|&c| c),
-            "a foot lost contact at step {step}"
+            "{engine:?}: a foot lost contact at step {step}"
         );
     }
     for (foot, (a, b)) in start.iter().zip(e.foot_positions()).enumerate() {
@@ -119,7 +127,7 @@ fn the_planar_g1_keeps_its_feet_on_a_small_tilt() {
         // to lift; without the fix the feet slid 0.11 m.
         assert!(
             dx.abs() < 0.02,
-            "foot {foot} slid {dx:.4} m in 1 s on a 2° tilt"
+            "{engine:?}: foot {foot} slid {dx:.4} m in 1 s on a 2° tilt"
         );
     }
 }

@@ -484,29 +484,37 @@ fn same_seed_same_trajectory_different_seed_differs() {
 
 #[test]
 fn sagittal_robot_stays_in_its_plane() {
+    // rapier holds the root in its plane with a constraint, so it can drift
+    // by rounding; the planar engine has no out-of-plane coordinates at all.
     use rand::{Rng, SeedableRng};
     let robot = Robot::by_name("g1_sagittal").unwrap();
-    let mut e = env(&robot, SimConfig::default(), 5);
-    let home = default_targets(&e);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let mut targets = home.clone();
-    for s in 0..500 {
-        if s % 10 == 0 {
-            targets = home
-                .iter()
-                .map(|q| q + rng.random_range(-0.5..0.5))
-                .collect();
+    for engine in [sim::Engine::Rapier, sim::Engine::Planar] {
+        let config = SimConfig {
+            engine,
+            ..SimConfig::default()
+        };
+        let mut e = env(&robot, config, 5);
+        let home = default_targets(&e);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut targets = home.clone();
+        for s in 0..500 {
+            if s % 10 == 0 {
+                targets = home
+                    .iter()
+                    .map(|q| q + rng.random_range(-0.5..0.5))
+                    .collect();
+            }
+            let f = e.step(&targets).unwrap();
+            // A rotation about world y alone has no x or z quaternion part: the
+            // roll and yaw it carries are 2 asin|q_x| and 2 asin|q_z|.
+            let [qx, _, qz, _] = f.base_quat;
+            let (roll, yaw) = (2.0 * qx.abs().asin(), 2.0 * qz.abs().asin());
+            assert!(
+                f.base_pos[1].abs() < 1e-6 && roll < 1e-6 && yaw < 1e-6,
+                "{engine:?}: left the plane at step {s}: y {} roll {roll} yaw {yaw}",
+                f.base_pos[1]
+            );
         }
-        let f = e.step(&targets).unwrap();
-        // A rotation about world y alone has no x or z quaternion part: the
-        // roll and yaw it carries are 2 asin|q_x| and 2 asin|q_z|.
-        let [qx, _, qz, _] = f.base_quat;
-        let (roll, yaw) = (2.0 * qx.abs().asin(), 2.0 * qz.abs().asin());
-        assert!(
-            f.base_pos[1].abs() < 1e-6 && roll < 1e-6 && yaw < 1e-6,
-            "left the plane at step {s}: y {} roll {roll} yaw {yaw}",
-            f.base_pos[1]
-        );
     }
 }
 

@@ -1,0 +1,304 @@
+//! The planar engine: it picks itself only where it is exact, and on the
+//! planar G1 it agrees with rapier standing, falling and swinging, conserves
+//! energy, holds joint limits and is deterministic.
+
+use std::sync::Arc;
+
+use sim::{Batch, Engine, Env, Model, Randomization, Robot, SimConfig};
+
+fn sagittal_model() -> Model {
+    Model::resolve(&Robot::by_name("g1_sagittal").unwrap()).unwrap()
+}
+
+fn env_of(model: Model, engine: Engine, config: SimConfig, seed: u64) -> Env {
+    let config = SimConfig { engine, ..config };
+    let e = Env::new(Arc::new(model), config, Randomization::none(), seed, 0).unwrap();
+    assert_eq!(e.engine(), engine);
+    e
+}
+
+fn home(e: &Env) -> Vec<f32> {
+    e.model()
+        .actuators
+        .iter()
+        .map(|a| a.default_q as f32)
+        .collect()
+}
+
+/// The planar G1 with its root `height` m above the floor.
+fn lifted(height: f64) -> Model {
+    let mut m = sagittal_model();
+    m.base_height = height;
+    m
+}
+
+fn stiff() -> SimConfig {
+    SimConfig {
+        gain_scale: 5.0,
+        ..SimConfig::default()
+    }
+}
+
+#[test]
+fn auto_picks_the_planar_engine_only_where_it_is_exact() {
+    let model = |name: &str| Arc::new(Model::resolve(&Robot::by_name(name).unwrap()).unwrap());
+    let auto = |name: &str| {
+        Env::new(
+            model(name),
+            SimConfig::default(),
+            Randomization::none(),
+            0,
+            0,
+        )
+        .unwrap()
+        .engine()
+    };
+    assert_eq!(auto("g1_sagittal"), Engine::Planar);
+    assert_eq!(auto("g1_12dof"), Engine::Rapier);
+    assert_eq!(auto("g1_29dof"), Engine::Rapier);
+    let planar = SimConfig {
+        engine: Engine::Planar,
+        ..SimConfig::default()
+    };
+    let err = Env::new(model("g1_12dof"), planar, Randomization::none(), 0, 0)
+        .err()
+        .expect("a free-root robot is not planar")
+        .to_string();
+    assert!(
+        err.starts_with("engine:") && err.contains("sagittal plane"),
+        "{err}"
+    );
+    assert_eq!("planar".parse::<Engine>().unwrap(), Engine::Planar);
+    let err = "mujoco".parse::<Engine>().unwrap_err().to_string();
+    assert!(err.contains("engine") && err.contains("mujoco"), "{err}");
+}
+
+#[test]
+fn planar_and_rapier_agree_standing() {
+    // 5 s of PD stance (gains × 5) on flat ground: the robot settles, leans
+    // and sways a few cm; both engines must follow the same path.
+    let mut r = env_of(sagittal_model(), Engine::Rapier, stiff(), 0);
+    let mut p = env_of(sagittal_model(), Engine::Planar, stiff(), 0);
+    let targets = home(&r);
+    let mg = r.model().total_mass() * 9.81;
+    let mut worst = [0.0f32; 4];
+    for s in 0..250 {
+        let fr = r.step(&targets).unwrap().clone();
+        let fp = p.step(&targets).unwrap();
+        let dq =
+            fr.q.iter()
+                .zip(&fp.q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+        let d = [
+            (fr.base_pos[2] - fp.base_pos[2]).abs(),
+            (fr.base_pos[0] - fp.base_pos[0]).abs(),
+            (fr.base_quat[1] - fp.base_quat[1]).abs(),
+            dq,
+        ];
+        for (w, d) in worst.iter_mut().zip(d) {
+            *w = w.max(d);
+        }
+        if s >= 25 {
+            let fz: f32 = fp.foot_fz.iter().sum();
+            assert!(
+                ((fz as f64 - mg) / mg).abs() < 0.02,
+                "step {s}: Σ Fz {fz} N against m g {mg} N"
+            );
+        }
+    }
+    eprintln!(
+        "standing, rapier vs planar: |Δz| {} |Δx| {} |Δq_y| {} |Δq| {}",
+        worst[0], worst[1], worst[2], worst[3]
+    );
+    assert!(worst[0] < 5e-4, "base height differs by {} m", worst[0]);
+    assert!(worst[1] < 3e-3, "base x differs by {} m", worst[1]);
+    assert!(
+        worst[2] < 2e-3,
+        "base pitch quaternion differs by {}",
+        worst[2]
+    );
+    assert!(worst[3] < 5e-3, "a joint angle differs by {} rad", worst[3]);
+}
+
+/// Targets that swing both legs: hips ±0.6 rad, knees 0.3…1.1, ankles ±0.3.
+fn swing(home: &[f32], s: usize) -> Vec<f32> {
+    let t = s as f32 * 0.02;
+    home.iter()
+        .enumerate()
+        .map(|(i, q)| {
+            let phase = if i < 3 { 0.0 } else { std::f32::consts::PI };
+            let a = [0.6, 0.4, 0.3][i % 3];
+            let knee = if i % 3 == 1 { 0.4 } else { 0.0 };
+            q + knee + a * (6.0 * t + phase).sin()
+        })
+        .collect()
+}
+
+#[test]
+fn planar_and_rapier_agree_in_flight_under_tilted_gravity() {
+    // 1 s of free fall from 10 m under g̃ tilted 5° forward, legs swinging:
+    // the mass matrix, the Coriolis forces, the gravity field and the
+    // implicit damping, without contacts.
+    let mut r = env_of(lifted(10.0), Engine::Rapier, SimConfig::default(), 0);
+    let mut p = env_of(lifted(10.0), Engine::Planar, SimConfig::default(), 0);
+    let g = sim::tilted_gravity(5f32.to_radians(), [1.0, 0.0]);
+    r.set_gravity(g);
+    p.set_gravity(g);
+    let h = home(&r);
+    let (mut dq, mut dx, mut dpitch) = (0.0f32, 0.0f32, 0.0f32);
+    for s in 0..50 {
+        let targets = swing(&h, s);
+        let fr = r.step(&targets).unwrap().clone();
+        let fp = p.step(&targets).unwrap();
+        assert!(
+            fp.body_on_floor.iter().all(|c| !c),
+            "it must stay in the air"
+        );
+        for (a, b) in fr.q.iter().zip(&fp.q) {
+            dq = dq.max((a - b).abs());
+        }
+        dx = dx.max((fr.base_pos[0] - fp.base_pos[0]).abs());
+        dx = dx.max((fr.base_pos[2] - fp.base_pos[2]).abs());
+        dpitch = dpitch.max((fr.base_quat[1] - fp.base_quat[1]).abs());
+    }
+    let vx = p.frame().lin_vel_world[0];
+    eprintln!(
+        "flight, rapier vs planar: |Δq| {dq} |Δx|,|Δz| {dx} |Δq_y| {dpitch}; planar v_x {vx}"
+    );
+    assert!(dq < 2e-3, "a joint angle differs by {dq} rad");
+    assert!(dx < 2e-3, "the base position differs by {dx} m");
+    assert!(
+        dpitch < 2e-3,
+        "the base pitch quaternion differs by {dpitch}"
+    );
+    assert_eq!(
+        p.tilt_force_total().map(|f| (f * 1e3).round()),
+        r.tilt_force_total().map(|f| (f * 1e3).round()),
+        "both apply Σ m_i (g̃ − g0)"
+    );
+}
+
+/// Floating with g̃ = 0 (the field cancels g0 on every body), the legs
+/// swinging for 1 s at physics step `dt`: (Σ τ Δq, ΔKE, Σ |τ Δq|) [J].
+fn floating_work_and_energy(dt: f32) -> (f64, f64, f64) {
+    let config = SimConfig {
+        physics_dt: dt,
+        decimation: (0.02 / dt).round() as usize,
+        ..SimConfig::default()
+    };
+    let mut p = env_of(lifted(10.0), Engine::Planar, config, 0);
+    p.set_gravity([0.0, 0.0, 0.0]);
+    let h = home(&p);
+    let (ke0, _) = p.energy();
+    let (mut work, mut abs_work) = (0.0f64, 0.0f64);
+    for s in 0..50 {
+        let f = p.step(&swing(&h, s)).unwrap();
+        work += (f.total_work_pos() - f.total_work_neg()) as f64;
+        abs_work += (f.total_work_pos() + f.total_work_neg()) as f64;
+    }
+    (work, p.energy().0 - ke0, abs_work)
+}
+
+#[test]
+fn planar_work_converges_to_the_kinetic_energy_change() {
+    // All the work the actuators do is kinetic energy, up to the semi-
+    // implicit Euler step's own dissipation, ½ Δq̇ᵀ M Δq̇ per step, which is
+    // first order in dt (rapier's, with the same integrator, is the same:
+    // see planar_and_rapier_agree_in_flight_under_tilted_gravity). So the
+    // gap must shrink tenfold with the step and be under 1 % at 0.5 ms.
+    let (w_coarse, ke_coarse, abs_coarse) = floating_work_and_energy(0.005);
+    let (w_fine, ke_fine, abs_fine) = floating_work_and_energy(0.0005);
+    let gap_coarse = (w_coarse - ke_coarse) / abs_coarse;
+    let gap_fine = (w_fine - ke_fine) / abs_fine;
+    eprintln!(
+        "planar work-energy: dt 5 ms: Σ τ Δq = {w_coarse:.3} J, ΔKE = {ke_coarse:.3} J, Σ|W| = {abs_coarse:.1} J; \
+         dt 0.5 ms: {w_fine:.3} J, {ke_fine:.3} J, {abs_fine:.1} J"
+    );
+    assert!(ke_fine > 5.0, "the legs must move (ΔKE {ke_fine} J)");
+    assert!(
+        gap_fine.abs() < 0.01,
+        "at 0.5 ms Σ τ Δq = {w_fine} J but ΔKE = {ke_fine} J"
+    );
+    assert!(
+        gap_fine.abs() < 0.2 * gap_coarse.abs(),
+        "the gap must be first order in dt: {gap_coarse} at 5 ms, {gap_fine} at 0.5 ms"
+    );
+}
+
+#[test]
+fn planar_joint_limits_stop_the_joint() {
+    // In the air, the left knee driven 1 rad below its lower limit and the
+    // right ankle 1 rad above its upper one, for 1 s.
+    for joint_limits in [true, false] {
+        let config = SimConfig {
+            joint_limits,
+            ..SimConfig::default()
+        };
+        let mut p = env_of(lifted(10.0), Engine::Planar, config, 0);
+        p.set_gravity([0.0, 0.0, 0.0]);
+        let model = p.model().clone();
+        let knee = &model.actuators[1];
+        let ankle = &model.actuators[5];
+        let mut targets = home(&p);
+        targets[1] = (knee.limits.0 - 1.0) as f32;
+        targets[5] = (ankle.limits.1 + 1.0) as f32;
+        let mut past = 0.0f64;
+        for s in 0..50 {
+            let f = p.step(&targets).unwrap();
+            if s >= 10 {
+                past = past
+                    .max(knee.limits.0 - f.q[1] as f64)
+                    .max(f.q[5] as f64 - ankle.limits.1);
+            }
+        }
+        if joint_limits {
+            assert!(past < 0.01, "a joint passed its limit by {past} rad");
+        } else {
+            assert!(
+                past > 0.3,
+                "without limits the drive must pass them (by {past} rad)"
+            );
+        }
+    }
+}
+
+fn rollout(seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
+    let robot = Robot::by_name("g1_sagittal").unwrap();
+    let mut b = Batch::new(
+        &robot,
+        SimConfig::default(),
+        Randomization::paper(),
+        3,
+        seed,
+        threads,
+    )
+    .unwrap();
+    assert_eq!(b.env(0).engine(), Engine::Planar);
+    let h: Vec<f32> = b
+        .model()
+        .actuators
+        .iter()
+        .map(|a| a.default_q as f32)
+        .collect();
+    let mut out = Vec::new();
+    for s in 0..300 {
+        // 6 s: past the first push at 5 s.
+        let targets: Vec<f32> = (0..b.len()).flat_map(|_| swing(&h, s)).collect();
+        b.step(&targets).unwrap();
+        out.extend(b.frames().cloned());
+    }
+    out
+}
+
+#[test]
+fn planar_same_seed_same_trajectory_different_seed_differs() {
+    let a = rollout(11, 2);
+    assert_eq!(
+        a,
+        rollout(11, 2),
+        "same seed and threads must be bit-identical"
+    );
+    assert_eq!(a, rollout(11, 1), "the thread count must not matter");
+    assert_ne!(a, rollout(12, 2), "different seeds must differ");
+}
