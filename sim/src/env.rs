@@ -30,7 +30,8 @@ pub struct SimConfig {
     pub physics_dt: f32,
     /// Physics steps per control step (tab:impl_sim: 4, so Δt = 0.02 s).
     pub decimation: usize,
-    /// rapier solver iterations (substeps) per physics step.
+    /// rapier solver iterations (substeps) per physics step. The planar
+    /// engine runs its own fixed Gauss–Seidel sweeps (`planar.rs`).
     pub solver_iterations: usize,
     /// Multiplies every joint's Kp and Kd (1 = the description's gains).
     pub gain_scale: f32,
@@ -42,7 +43,8 @@ pub struct SimConfig {
     /// second mass matrix (its default) instead of taking them explicitly,
     /// as MuJoCo's `implicitfast` integrator does. Explicit halves the
     /// mass-matrix work of a step; PD damping and armature stay implicit
-    /// either way, and every physics test passes with it (issue 2).
+    /// either way, and every physics test passes with it (issue 2). The
+    /// planar engine always takes them explicitly.
     pub implicit_coriolis: bool,
     /// Which engine steps the physics.
     pub engine: Engine,

@@ -146,7 +146,7 @@ fn planar_and_rapier_agree_in_flight_under_tilted_gravity() {
     r.set_gravity(g);
     p.set_gravity(g);
     let h = home(&r);
-    let (mut dq, mut dx, mut dpitch) = (0.0f32, 0.0f32, 0.0f32);
+    let (mut dq, mut dx, mut dpitch, mut dfoot) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
     for s in 0..50 {
         let targets = swing(&h, s);
         let fr = r.step(&targets).unwrap().clone();
@@ -161,13 +161,19 @@ fn planar_and_rapier_agree_in_flight_under_tilted_gravity() {
         dx = dx.max((fr.base_pos[0] - fp.base_pos[0]).abs());
         dx = dx.max((fr.base_pos[2] - fp.base_pos[2]).abs());
         dpitch = dpitch.max((fr.base_quat[1] - fp.base_quat[1]).abs());
+        for (a, b) in r.foot_positions().iter().zip(p.foot_positions()) {
+            for k in 0..3 {
+                dfoot = dfoot.max((a[k] - b[k]).abs());
+            }
+        }
     }
     let vx = p.frame().lin_vel_world[0];
     eprintln!(
-        "flight, rapier vs planar: |Δq| {dq} |Δx|,|Δz| {dx} |Δq_y| {dpitch}; planar v_x {vx}"
+        "flight, rapier vs planar: |Δq| {dq} |Δx|,|Δz| {dx} |Δq_y| {dpitch} |Δfoot| {dfoot}; planar v_x {vx}"
     );
     assert!(dq < 2e-3, "a joint angle differs by {dq} rad");
     assert!(dx < 2e-3, "the base position differs by {dx} m");
+    assert!(dfoot < 2e-3, "a foot body's origin differs by {dfoot} m");
     assert!(
         dpitch < 2e-3,
         "the base pitch quaternion differs by {dpitch}"
