@@ -121,17 +121,32 @@ impl Batch {
                 ),
             ));
         }
+        let step = |(i, (env, t)): (usize, (&mut Env, &[f32]))| {
+            env.step(t).map(|_| ()).map_err(|e| match e {
+                SimError::Diverged { what, .. } => SimError::Diverged { env: i, what },
+                other => other,
+            })
+        };
+        // With one worker thread or one environment there is nothing to run
+        // in parallel, and handing the step to the pool and back costs more
+        // than a planar G1's whole control step (`pdwlab bench sim`, one
+        // thread: 154 µs per control step through the pool, 30 µs without,
+        // on the 2-core machine). Each environment
+        // is stepped on its own either way, so the results are the same.
+        if self.pool.current_num_threads() == 1 || self.envs.len() == 1 {
+            return self
+                .envs
+                .iter_mut()
+                .zip(targets.chunks(n))
+                .enumerate()
+                .try_for_each(step);
+        }
         let envs = &mut self.envs;
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(targets.par_chunks(n))
                 .enumerate()
-                .try_for_each(|(i, (env, t))| {
-                    env.step(t).map(|_| ()).map_err(|e| match e {
-                        SimError::Diverged { what, .. } => SimError::Diverged { env: i, what },
-                        other => other,
-                    })
-                })
+                .try_for_each(step)
         })
     }
 
