@@ -632,7 +632,7 @@ mod tests {
             0,
         )
         .unwrap();
-        let targets: Vec<f32> = model.actuators.iter().map(|a| a.default_q as f32).collect();
+        let targets = model.default_targets();
         let f = env.step(&targets).unwrap().clone();
         let mut sim_phi = Vec::new();
         features.of_frame(&f, &mut sim_phi).unwrap();

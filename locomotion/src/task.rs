@@ -305,7 +305,7 @@ impl LocomotionEnv {
             )));
         }
         let nj = model.actuators.len();
-        let q_default: Vec<f32> = model.actuators.iter().map(|a| a.default_q as f32).collect();
+        let q_default = model.default_targets();
         let limits = model
             .actuators
             .iter()

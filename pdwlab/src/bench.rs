@@ -52,12 +52,7 @@ pub fn sim(
     let solver_iterations = config.solver_iterations;
     let mut batch = Batch::new(&robot_desc, config, Randomization::none(), envs, 0, threads)?;
     let engine = batch.env(0).engine().name();
-    let home: Vec<f32> = batch
-        .model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect();
+    let home = batch.model().default_targets();
     let targets: Vec<f32> = (0..envs).flat_map(|_| home.iter().copied()).collect();
     // Warm-up: let the robot settle onto its feet.
     for _ in 0..10 {

@@ -187,6 +187,12 @@ impl Model {
         })
     }
 
+    /// Every actuator's default angle (the home pose), as the joint
+    /// targets `Env::step` takes: the targets that hold the robot standing.
+    pub fn default_targets(&self) -> Vec<f32> {
+        self.actuators.iter().map(|a| a.default_q as f32).collect()
+    }
+
     /// Total mass of the bodies [kg].
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.inertial.mass).sum()

@@ -106,12 +106,7 @@ fn planar_g1_keeps_its_feet(engine: sim::Engine) {
     };
     let model = Arc::new(Model::resolve(&robot).expect("robot resolves"));
     let mut e = Env::new(model, config, Randomization::none(), 0, 0).expect("env builds");
-    let home: Vec<f32> = e
-        .model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect();
+    let home = e.model().default_targets();
     e.set_gravity(sim::tilted_gravity(2f32.to_radians(), [1.0, 0.0]));
     let start = e.foot_positions();
     for step in 0..50 {

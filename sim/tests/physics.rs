@@ -42,11 +42,7 @@ fn env(robot: &Robot, config: SimConfig, seed: u64) -> Env {
 }
 
 fn default_targets(e: &Env) -> Vec<f32> {
-    e.model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect()
+    e.model().default_targets()
 }
 
 #[test]
@@ -434,8 +430,10 @@ fn box_slides_down_tilt_like_a_slope() {
     );
 }
 
-fn rollout(seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
-    let robot = Robot::by_name("g1_12dof").unwrap();
+/// Three environments of `robot` with the paper's randomisation, driven
+/// `steps` control steps toward swinging targets.
+fn rollout(robot: &str, steps: usize, seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
+    let robot = Robot::by_name(robot).unwrap();
     let mut b = Batch::new(
         &robot,
         SimConfig::default(),
@@ -445,14 +443,9 @@ fn rollout(seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
         threads,
     )
     .unwrap();
-    let home: Vec<f32> = b
-        .model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect();
+    let home = b.model().default_targets();
     let mut out = Vec::new();
-    for s in 0..40 {
+    for s in 0..steps {
         let targets: Vec<f32> = (0..b.len())
             .flat_map(|_| {
                 home.iter()
@@ -468,18 +461,27 @@ fn rollout(seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
 
 #[test]
 fn same_seed_same_trajectory_different_seed_differs() {
-    let a = rollout(11, 2);
-    assert_eq!(
-        a,
-        rollout(11, 2),
-        "same seed and threads must be bit-identical"
-    );
-    assert_eq!(
-        a,
-        rollout(11, 1),
-        "each env is stepped on one thread, so the thread count must not matter"
-    );
-    assert_ne!(a, rollout(12, 2), "different seeds must differ");
+    // g1_12dof runs in rapier; g1_sagittal in the planar engine, for 6 s to
+    // pass the first push at 5 s. One thread steps the batch on the calling
+    // thread, two through the pool.
+    for (robot, steps) in [("g1_12dof", 40), ("g1_sagittal", 300)] {
+        let a = rollout(robot, steps, 11, 2);
+        assert_eq!(
+            a,
+            rollout(robot, steps, 11, 2),
+            "{robot}: same seed and threads must be bit-identical"
+        );
+        assert_eq!(
+            a,
+            rollout(robot, steps, 11, 1),
+            "{robot}: each env is stepped on one thread, so the thread count must not matter"
+        );
+        assert_ne!(
+            a,
+            rollout(robot, steps, 12, 2),
+            "{robot}: different seeds must differ"
+        );
+    }
 }
 
 #[test]

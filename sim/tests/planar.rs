@@ -1,10 +1,11 @@
 //! The planar engine: it picks itself only where it is exact, and on the
 //! planar G1 it agrees with rapier standing, falling and swinging, conserves
-//! energy, holds joint limits and is deterministic.
+//! energy and holds joint limits. (Its determinism is tested with rapier's,
+//! in `physics.rs`.)
 
 use std::sync::Arc;
 
-use sim::{Batch, Engine, Env, Model, Randomization, Robot, SimConfig};
+use sim::{Engine, Env, Model, Randomization, Robot, SimConfig};
 
 fn sagittal_model() -> Model {
     Model::resolve(&Robot::by_name("g1_sagittal").unwrap()).unwrap()
@@ -18,11 +19,7 @@ fn env_of(model: Model, engine: Engine, config: SimConfig, seed: u64) -> Env {
 }
 
 fn home(e: &Env) -> Vec<f32> {
-    e.model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect()
+    e.model().default_targets()
 }
 
 /// The planar G1 with its root `height` m above the floor.
@@ -267,44 +264,4 @@ fn planar_joint_limits_stop_the_joint() {
             );
         }
     }
-}
-
-fn rollout(seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
-    let robot = Robot::by_name("g1_sagittal").unwrap();
-    let mut b = Batch::new(
-        &robot,
-        SimConfig::default(),
-        Randomization::paper(),
-        3,
-        seed,
-        threads,
-    )
-    .unwrap();
-    assert_eq!(b.env(0).engine(), Engine::Planar);
-    let h: Vec<f32> = b
-        .model()
-        .actuators
-        .iter()
-        .map(|a| a.default_q as f32)
-        .collect();
-    let mut out = Vec::new();
-    for s in 0..300 {
-        // 6 s: past the first push at 5 s.
-        let targets: Vec<f32> = (0..b.len()).flat_map(|_| swing(&h, s)).collect();
-        b.step(&targets).unwrap();
-        out.extend(b.frames().cloned());
-    }
-    out
-}
-
-#[test]
-fn planar_same_seed_same_trajectory_different_seed_differs() {
-    let a = rollout(11, 2);
-    assert_eq!(
-        a,
-        rollout(11, 2),
-        "same seed and threads must be bit-identical"
-    );
-    assert_eq!(a, rollout(11, 1), "the thread count must not matter");
-    assert_ne!(a, rollout(12, 2), "different seeds must differ");
 }
