@@ -86,6 +86,11 @@ impl RunSpec {
         Ok(Robot::by_name(&self.scale.robot)?)
     }
 
+    /// The scale's engine (checked by `Scale::validate`).
+    fn engine(&self) -> Result<sim::Engine> {
+        Ok(self.scale.engine.parse()?)
+    }
+
     /// The reference clips and discriminator settings of an AMP condition
     /// (Table impl_amp, sizes from the scale); None for the others.
     pub fn amp_options(&self, robot: &Robot) -> Result<Option<AmpOptions>> {
@@ -287,6 +292,7 @@ pub fn train(
                 fixed_commands: None,
                 record_strides: false,
                 randomization: training_randomization(&spec.scale),
+                engine: spec.engine()?,
                 amp: amp.clone(),
             },
         )
@@ -598,6 +604,7 @@ pub fn evaluate(
             fixed_commands: Some(protocol.commands(episodes, seed)),
             record_strides: true,
             randomization: protocol.randomization(),
+            engine: spec.engine()?,
             amp: None,
         },
     )?;

@@ -156,6 +156,10 @@ settings! {
     pub struct Scale {
         /// Built-in robot: g1_29dof, g1_12dof, g1_sagittal.
         robot: String = "g1_29dof".into(),
+        /// Which engine steps the robot: "auto" (the planar engine for the
+        /// sagittal robot, rapier for the others), "rapier" or "planar"
+        /// (`sim::Engine`).
+        engine: String = "auto".into(),
         /// Parallel environments (1024).
         envs: usize = 1024,
         /// PPO updates (15,000).
@@ -304,6 +308,17 @@ impl Scale {
                     self.robot
                 ),
             ));
+        }
+        // sim names the field itself; keep only its reason.
+        let engine_err = |e: sim::SimError| match e {
+            sim::SimError::Invalid { problem, .. } => bad("engine", problem),
+            other => bad("engine", other.to_string()),
+        };
+        let engine: sim::Engine = self.engine.parse().map_err(engine_err)?;
+        if let Ok(robot) = sim::Robot::by_name(&self.robot) {
+            sim::Model::resolve(&robot)
+                .and_then(|model| engine.check(&model))
+                .map_err(engine_err)?;
         }
         for (k, v) in [
             ("envs", self.envs as u64),

@@ -15,7 +15,7 @@ use rl::history::HistoryStack;
 use rl::{StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
 use sim::math::quat_to_matrix;
-use sim::{Batch, Randomization, Robot, SimConfig, tilted_gravity};
+use sim::{Batch, Engine, Randomization, Robot, SimConfig, tilted_gravity};
 
 use crate::amp::{Clip, MotionPrior};
 use crate::command::{Command, CommandContext, sample};
@@ -58,6 +58,8 @@ pub struct TaskOptions {
     pub record_strides: bool,
     /// Domain randomisation.
     pub randomization: Randomization,
+    /// Which engine steps the robot.
+    pub engine: Engine,
     /// The motion prior's reference clips and discriminator settings, for
     /// training an AMP condition (None in evaluation, which has no style
     /// reward).
@@ -286,7 +288,10 @@ impl LocomotionEnv {
                 problem: "must be at least 1".into(),
             });
         }
-        let config = SimConfig::default();
+        let config = SimConfig {
+            engine: opts.engine,
+            ..SimConfig::default()
+        };
         let dt = config.control_dt() as f64;
         let batch = Batch::new(
             robot,

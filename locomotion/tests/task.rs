@@ -6,7 +6,7 @@ use locomotion::run::{self, RunSpec};
 use locomotion::spec::{Condition, Scale, Study, apply_overrides};
 use locomotion::{LocomotionEnv, TaskOptions};
 use rl::VecEnv;
-use sim::{Randomization, Robot};
+use sim::{Engine, Randomization, Robot};
 
 fn experiments() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../experiments")
@@ -23,6 +23,7 @@ fn opts(envs: usize, fixed: Option<[f64; 3]>) -> TaskOptions {
         fixed_commands: fixed.map(|c| vec![c; envs]),
         record_strides: false,
         randomization: Randomization::none(),
+        engine: Engine::Auto,
         amp: None,
     }
 }
@@ -257,6 +258,36 @@ fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("KEY=VALUE"), "{e}");
+}
+
+#[test]
+fn the_scale_picks_the_engine_and_rejects_one_the_robot_cannot_use() {
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    assert_eq!(s.robot, "g1_29dof");
+    let e = apply_overrides(&mut c, &mut s, &["engine=planar".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("engine") && e.contains("planar engine"), "{e}");
+    let e = apply_overrides(&mut c, &mut s, &["engine=mujoco".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("engine") && e.contains("`mujoco`"), "{e}");
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    let sets = ["robot=\"g1_sagittal\"".into(), "engine=planar".into()];
+    apply_overrides(&mut c, &mut s, &sets).unwrap();
+    // auto: the planar engine for the sagittal robot; rapier when asked.
+    let robot = Robot::by_name("g1_sagittal").unwrap();
+    for (engine, runs_in) in [
+        (Engine::Auto, Engine::Planar),
+        (Engine::Rapier, Engine::Rapier),
+    ] {
+        let options = TaskOptions {
+            engine,
+            ..opts(1, None)
+        };
+        let env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
+        assert_eq!(env.sim().env(0).engine(), runs_in);
+    }
 }
 
 fn smoke_spec(seed: u64, sets: &[&str]) -> RunSpec {

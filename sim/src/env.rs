@@ -89,6 +89,18 @@ impl Engine {
         }
     }
 
+    /// Whether `self` can step `model`: only the planar engine is picky.
+    /// The error names the field `engine` and the reason.
+    pub fn check(self, model: &Model) -> Result<(), SimError> {
+        match (self, PlanarWorld::unsupported(model)) {
+            (Engine::Planar, Some(why)) => Err(SimError::invalid(
+                "engine",
+                format!("`{}` cannot use the planar engine: {why}", model.name),
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// Its name, as `FromStr` reads it.
     pub fn name(self) -> &'static str {
         match self {

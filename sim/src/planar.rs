@@ -231,12 +231,7 @@ impl PlanarWorld {
         config: &SimConfig,
         setup: &[BodySetup],
     ) -> Result<PlanarWorld, SimError> {
-        if let Some(why) = Self::unsupported(model) {
-            return Err(SimError::invalid(
-                "engine",
-                format!("`{}` cannot use the planar engine: {why}", model.name),
-            ));
-        }
+        crate::Engine::Planar.check(model)?;
         let nb = model.bodies.len();
         let mut joint_of_body = vec![None; nb];
         for (ai, a) in model.actuators.iter().enumerate() {
