@@ -5,9 +5,10 @@
 //! Why a second engine: such a robot's dynamics are planar, exactly. rapier
 //! simulates it as a 3-D multibody with three root axes locked and pays for
 //! that generality in every step (arenas, hash lookups, 6-D Jacobians,
-//! lateral friction rows whose Jacobians are zero): ~17,000 physics steps/s
-//! on one thread here, against the 40,000 issue 2 asks. The same model in
-//! the plane costs a few thousand flops a step.
+//! lateral friction rows whose Jacobians are zero): ~28,000 physics steps/s
+//! on one thread here (177 k instructions a step), against the 40,000
+//! issue 2 asks. The same model in the plane costs 50 k instructions a step
+//! and runs ~136,000 times a second.
 //!
 //! The step mirrors rapier's, so that the two engines agree where it
 //! matters (`sim/tests/planar.rs` compares them):
