@@ -472,7 +472,7 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Command::Bench { command } => match command {
             BenchCommand::Sim {
                 robot,
@@ -676,6 +676,29 @@ fn main() -> Result<()> {
             time,
             token_file,
         } => service_cmd::slurm(&server, study, array, threads, &time, &token_file),
+    };
+    // `pdwlab clips synth | head`: the reader has what it wanted and closed
+    // the pipe. That ends the output, as it ends a C tool's, and is no error.
+    if let Err(e) = &result
+        && is_broken_pipe(e)
+    {
+        return Ok(());
     }
-    .context("pdwlab failed")
+    result.context("pdwlab failed")
+}
+
+/// Whether writing to stdout failed because its reader went away.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|cause| {
+        let io = cause.downcast_ref::<std::io::Error>().or_else(|| {
+            // csv wraps the io::Error in its own.
+            cause
+                .downcast_ref::<csv::Error>()
+                .and_then(|c| match c.kind() {
+                    csv::ErrorKind::Io(io) => Some(io),
+                    _ => None,
+                })
+        });
+        io.is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -32,6 +32,31 @@ fn robot_show_prints_mass_and_locked_joints() {
 }
 
 #[test]
+fn output_cut_short_by_its_reader_is_not_an_error() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    // `pdwlab clips synth --seconds 600 | head -1`: 18,000 rows, far more
+    // than a pipe buffers, so the writer meets the closed pipe.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pdwlab"))
+        .args(["clips", "synth", "--seconds", "600"])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the pdwlab binary runs");
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("x,y,z,"), "{first}");
+    // The reader is dropped here: the pipe is closed.
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status);
+    assert!(!err.contains("Broken pipe"), "{err}");
+}
+
+#[test]
 fn robot_import_writes_a_loadable_description() {
     let dir = std::env::temp_dir().join(format!("pdwlab-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
