@@ -300,26 +300,24 @@ impl Scale {
     /// Checks ranges; `at` names the table.
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
         let bad = |key: &str, problem: String| spec_err(at, key, problem);
-        if sim::Robot::by_name(&self.robot).is_err() {
-            return Err(bad(
+        let robot = sim::Robot::by_name(&self.robot).map_err(|_| {
+            bad(
                 "robot",
                 format!(
                     "unknown robot `{}` (built in: g1_29dof, g1_12dof, g1_sagittal)",
                     self.robot
                 ),
-            ));
-        }
+            )
+        })?;
         // sim names the field itself; keep only its reason.
         let engine_err = |e: sim::SimError| match e {
             sim::SimError::Invalid { problem, .. } => bad("engine", problem),
             other => bad("engine", other.to_string()),
         };
         let engine: sim::Engine = self.engine.parse().map_err(engine_err)?;
-        if let Ok(robot) = sim::Robot::by_name(&self.robot) {
-            sim::Model::resolve(&robot)
-                .and_then(|model| engine.check(&model))
-                .map_err(engine_err)?;
-        }
+        sim::Model::resolve(&robot)
+            .and_then(|model| engine.check(&model))
+            .map_err(engine_err)?;
         for (k, v) in [
             ("envs", self.envs as u64),
             ("updates", self.updates),

@@ -227,6 +227,13 @@ fn bad_study_files_name_the_file_the_key_and_the_problem() {
     assert!(e.contains("condition.A"), "{e}");
 }
 
+/// The error `--set set` gives, as the user reads it.
+fn override_err(c: &mut Condition, s: &mut Scale, set: &str) -> String {
+    apply_overrides(c, s, &[set.to_string()])
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
     let (mut c, mut s) = (Condition::default(), Scale::default());
@@ -246,17 +253,11 @@ fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
     assert_eq!(c.theta_init_deg, 4.0);
     assert_eq!(s.mlp_hidden, vec![64, 32]);
     assert_eq!(c.policy, locomotion::spec::PolicyKind::Mlp);
-    let e = apply_overrides(&mut c, &mut s, &["updatez=3".into()])
-        .unwrap_err()
-        .to_string();
+    let e = override_err(&mut c, &mut s, "updatez=3");
     assert!(e.contains("updatez") && e.contains("unknown key"), "{e}");
-    let e = apply_overrides(&mut c, &mut s, &["updates=-3".into()])
-        .unwrap_err()
-        .to_string();
+    let e = override_err(&mut c, &mut s, "updates=-3");
     assert!(e.contains("updates"), "{e}");
-    let e = apply_overrides(&mut c, &mut s, &["updates".into()])
-        .unwrap_err()
-        .to_string();
+    let e = override_err(&mut c, &mut s, "updates");
     assert!(e.contains("KEY=VALUE"), "{e}");
 }
 
@@ -264,13 +265,9 @@ fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
 fn the_scale_picks_the_engine_and_rejects_one_the_robot_cannot_use() {
     let (mut c, mut s) = (Condition::default(), Scale::default());
     assert_eq!(s.robot, "g1_29dof");
-    let e = apply_overrides(&mut c, &mut s, &["engine=planar".into()])
-        .unwrap_err()
-        .to_string();
+    let e = override_err(&mut c, &mut s, "engine=planar");
     assert!(e.contains("engine") && e.contains("planar engine"), "{e}");
-    let e = apply_overrides(&mut c, &mut s, &["engine=mujoco".into()])
-        .unwrap_err()
-        .to_string();
+    let e = override_err(&mut c, &mut s, "engine=mujoco");
     assert!(e.contains("engine") && e.contains("`mujoco`"), "{e}");
     let (mut c, mut s) = (Condition::default(), Scale::default());
     let sets = ["robot=\"g1_sagittal\"".into(), "engine=planar".into()];
@@ -287,6 +284,16 @@ fn the_scale_picks_the_engine_and_rejects_one_the_robot_cannot_use() {
         };
         let env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
         assert_eq!(env.sim().env(0).engine(), runs_in);
+    }
+    // A run's scale reaches the simulator: the smoke run (g1_sagittal)
+    // trained in rapier is not the one trained in the planar engine.
+    let (auto, rapier) = (tmp("engine-auto"), tmp("engine-rapier"));
+    run::train(&smoke_spec(42, &[]), &auto, 1, |_, _| {}, &|| false).unwrap();
+    let in_rapier = smoke_spec(42, &["engine=rapier"]);
+    run::train(&in_rapier, &rapier, 1, |_, _| {}, &|| false).unwrap();
+    assert_ne!(log_values(&auto), log_values(&rapier));
+    for d in [auto, rapier] {
+        let _ = std::fs::remove_dir_all(d);
     }
 }
 

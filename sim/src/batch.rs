@@ -131,8 +131,8 @@ impl Batch {
         // in parallel, and handing the step to the pool and back costs more
         // than a planar G1's whole control step (`pdwlab bench sim`, one
         // thread: 154 µs per control step through the pool, 30 µs without,
-        // on the 2-core machine). Each environment
-        // is stepped on its own either way, so the results are the same.
+        // on the 2-core machine). Each environment is stepped on its own
+        // either way, so the results are the same.
         if self.pool.current_num_threads() == 1 || self.envs.len() == 1 {
             return self
                 .envs

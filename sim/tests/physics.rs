@@ -431,8 +431,15 @@ fn box_slides_down_tilt_like_a_slope() {
 }
 
 /// Three environments of `robot` with the paper's randomisation, driven
-/// `steps` control steps toward swinging targets.
-fn rollout(robot: &str, steps: usize, seed: u64, threads: usize) -> Vec<sim::SensorFrame> {
+/// `steps` control steps toward swinging targets by `engine` (which `auto`
+/// must pick).
+fn rollout(
+    robot: &str,
+    engine: sim::Engine,
+    steps: usize,
+    seed: u64,
+    threads: usize,
+) -> Vec<sim::SensorFrame> {
     let robot = Robot::by_name(robot).unwrap();
     let mut b = Batch::new(
         &robot,
@@ -443,6 +450,7 @@ fn rollout(robot: &str, steps: usize, seed: u64, threads: usize) -> Vec<sim::Sen
         threads,
     )
     .unwrap();
+    assert_eq!(b.env(0).engine(), engine);
     let home = b.model().default_targets();
     let mut out = Vec::new();
     for s in 0..steps {
@@ -464,23 +472,21 @@ fn same_seed_same_trajectory_different_seed_differs() {
     // g1_12dof runs in rapier; g1_sagittal in the planar engine, for 6 s to
     // pass the first push at 5 s. One thread steps the batch on the calling
     // thread, two through the pool.
-    for (robot, steps) in [("g1_12dof", 40), ("g1_sagittal", 300)] {
-        let a = rollout(robot, steps, 11, 2);
+    use sim::Engine::{Planar, Rapier};
+    for (robot, engine, steps) in [("g1_12dof", Rapier, 40), ("g1_sagittal", Planar, 300)] {
+        let rollout = |seed, threads| rollout(robot, engine, steps, seed, threads);
+        let a = rollout(11, 2);
         assert_eq!(
             a,
-            rollout(robot, steps, 11, 2),
+            rollout(11, 2),
             "{robot}: same seed and threads must be bit-identical"
         );
         assert_eq!(
             a,
-            rollout(robot, steps, 11, 1),
+            rollout(11, 1),
             "{robot}: each env is stepped on one thread, so the thread count must not matter"
         );
-        assert_ne!(
-            a,
-            rollout(robot, steps, 12, 2),
-            "{robot}: different seeds must differ"
-        );
+        assert_ne!(a, rollout(12, 2), "{robot}: different seeds must differ");
     }
 }
 
