@@ -5,7 +5,8 @@
 //! PDW-inspired terms ([`reward`]); the curriculum schedule and the
 //! tilted-gravity field ([`curriculum`]); command sampling ([`command`]);
 //! studies, conditions and scales as data ([`spec`]); and the run loop that
-//! trains and evaluates one (condition, seed, scale) ([`run`]).
+//! trains and evaluates one (condition, seed, scale) ([`run`]); the
+//! left–right mirror of observations and actions ([`symmetry`]).
 //!
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
@@ -14,10 +15,12 @@ pub mod amp;
 pub mod command;
 pub mod curriculum;
 pub mod error;
+pub mod metrics;
 pub mod reward;
 pub mod run;
 pub mod spec;
 pub mod stride;
+pub mod symmetry;
 pub mod task;
 
 pub use error::{LocoError, Result};

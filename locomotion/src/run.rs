@@ -60,6 +60,22 @@ impl RunSpec {
         let mut condition = study.condition(condition_id)?.clone();
         let mut scale = study.scale(scale_name)?.clone();
         apply_overrides(&mut condition, &mut scale, sets)?;
+        let symmetric = scale.symmetry_augment || scale.mirror_loss_coef > 0.0;
+        if symmetric && scale.arch(condition.policy).is_recurrent() {
+            return Err(LocoError::Spec {
+                at: format!("scale.{scale_name}"),
+                key: if scale.symmetry_augment {
+                    "symmetry_augment"
+                } else {
+                    "mirror_loss_coef"
+                }
+                .into(),
+                problem: format!(
+                    "symmetry needs a feed-forward policy; condition {condition_id} trains an LSTM \
+                     (set policy_override = \"mlp\")"
+                ),
+            });
+        }
         Ok(RunSpec {
             study: study.name.clone(),
             condition_id: condition_id.into(),
@@ -79,6 +95,13 @@ impl RunSpec {
         c.minibatches = self.scale.minibatches;
         c.learning_rate = self.scale.learning_rate;
         c.normalize_obs = self.scale.normalize_obs;
+        c.entropy_coef = self.scale.entropy_coef;
+        c.symmetry = (self.scale.symmetry_augment || self.scale.mirror_loss_coef > 0.0).then(|| {
+            rl::ppo::SymmetryConfig {
+                augment: self.scale.symmetry_augment,
+                mirror_loss_coef: self.scale.mirror_loss_coef,
+            }
+        });
         c
     }
 
@@ -143,10 +166,17 @@ pub struct UpdateLog {
     pub value_loss: f64,
     /// Wall-clock seconds since this process started training.
     pub elapsed_s: f64,
-    /// Seconds collecting / learning in this update.
+    /// Seconds collecting in this update.
     pub collect_s: f64,
+    /// Of those, seconds stepping the task (simulation, rewards,
+    /// observations); the rest is the policy's inference and GAE.
+    #[serde(default)]
+    pub env_s: f64,
     /// Seconds in the PPO epochs.
     pub learn_s: f64,
+    /// Mean mirror loss of the update (symmetric scales; 0 otherwise).
+    #[serde(default)]
+    pub mirror_loss: f64,
     /// The motion prior's statistics (AMP conditions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub amp: Option<AmpLog>,
@@ -366,7 +396,9 @@ pub fn train(
             value_loss: stats.value_loss,
             elapsed_s: t0.elapsed().as_secs_f64(),
             collect_s: stats.collect_seconds,
+            env_s: stats.env_seconds,
             learn_s: stats.learn_seconds,
+            mirror_loss: stats.mirror_loss,
             amp,
         };
         let text =
@@ -533,8 +565,10 @@ pub struct EvalReport {
     pub tracking_error: f64,
     /// Mean realised speed d / (T Δt) [m/s].
     pub mean_speed: f64,
-    /// Mean distance [m].
+    /// Mean distance travelled (path length) [m].
     pub distance: f64,
+    /// Mean straight-line displacement [m].
+    pub displacement: f64,
     /// Mean CoT over episodes of at least 0.5 m.
     pub cot: Option<f64>,
     /// Mean CoT⁺.
@@ -691,6 +725,7 @@ pub fn evaluate(
         }),
         mean_speed: mean(&|e| e.mean_speed),
         distance: mean(&|e| e.distance),
+        displacement: mean(&|e| e.displacement),
         cot: mean_opt(&|e| e.cot()),
         cot_pos: mean_opt(&|e| e.cot_split().map(|c| c.0)),
         cot_neg: mean_opt(&|e| e.cot_split().map(|c| c.1)),

@@ -174,6 +174,15 @@ settings! {
         learning_rate: f64 = 1e-3,
         /// Running observation normalisation (off in the paper's G1 setup).
         normalize_obs: bool = false,
+        /// PPO entropy coefficient (tab:impl_ppo: 0.01).
+        entropy_coef: f64 = 0.01,
+        /// Left–right symmetry in the PPO update, not in the paper
+        /// (`locomotion::symmetry`): every minibatch also holds the mirrored
+        /// samples (rsl_rl's data augmentation). Feed-forward policies only.
+        symmetry_augment: bool = false,
+        /// Weight of rsl_rl's mirror loss (mean squared difference between
+        /// the action in the mirrored state and the mirrored action); 0 off.
+        mirror_loss_coef: f64 = 0.0,
         /// Train every condition with this architecture instead of its own
         /// ("" keeps the condition's).
         policy_override: String = String::new(),
@@ -340,6 +349,14 @@ impl Scale {
                 "amp_hidden",
                 format!("must be non-empty sizes ≥ 1, got {:?}", self.amp_hidden),
             ));
+        }
+        for (k, v) in [
+            ("entropy_coef", self.entropy_coef),
+            ("mirror_loss_coef", self.mirror_loss_coef),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(bad(k, format!("must be a finite number ≥ 0, got {v}")));
+            }
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(bad(

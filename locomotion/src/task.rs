@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rl::amp::{AmpConfig, AmpStats};
 use rl::history::HistoryStack;
-use rl::{StepOutput, VecEnv};
+use rl::{Mirror, StepOutput, VecEnv};
 use serde::{Deserialize, Serialize};
 use sim::math::quat_to_matrix;
 use sim::{Batch, Engine, Randomization, Robot, SimConfig, tilted_gravity};
@@ -21,6 +21,7 @@ use crate::amp::{Clip, MotionPrior};
 use crate::command::{Command, CommandContext, sample};
 use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coefficient};
 use crate::error::{LocoError, Result};
+use crate::metrics::PathLength;
 use crate::reward::{self, JointGroup, NUM_TERMS, PdwSettings, StepState};
 use crate::spec::{CommandSet, Condition, VbCap};
 use crate::stride::{self, LegSample, PhaseBins};
@@ -86,9 +87,13 @@ pub struct EpisodeSummary {
     pub terminated: bool,
     /// Command at the episode's start (v_x*, v_y*, ω_z*).
     pub command: [f64; 3],
-    /// Planar displacement of the base, start to end [m].
+    /// Distance travelled d [m]: the base's path length in the horizontal
+    /// plane (Sec. IV-D; `metrics::PathLength`).
     pub distance: f64,
-    /// Realised mean speed d / (T Δt) [m/s].
+    /// Straight-line displacement of the base, start to end [m].
+    #[serde(default)]
+    pub displacement: f64,
+    /// Realised mean speed d / (T Δt) [m/s], on the distance travelled.
     pub mean_speed: f64,
     /// (1/T) Σ |v_x − v_x*| (sagittal form) [m/s].
     pub tracking_error_x: f64,
@@ -188,7 +193,7 @@ struct EnvState {
     stance_len: [u32; 2],
     stance_sum: [f64; 2],
     stance_count: [u32; 2],
-    start_xy: [f64; 2],
+    path: PathLength,
     err_x: f64,
     err_xy: f64,
     work_pos: f64,
@@ -381,7 +386,7 @@ impl LocomotionEnv {
                     stance_len: [0; 2],
                     stance_sum: [0.0; 2],
                     stance_count: [0; 2],
-                    start_xy: [0.0; 2],
+                    path: PathLength::default(),
                     err_x: 0.0,
                     err_xy: 0.0,
                     work_pos: 0.0,
@@ -631,7 +636,7 @@ impl LocomotionEnv {
         e.stance_len = [0; 2];
         e.stance_sum = [0.0; 2];
         e.stance_count = [0; 2];
-        e.start_xy = xy;
+        e.path = PathLength::start(xy);
         e.err_x = 0.0;
         e.err_xy = 0.0;
         e.work_pos = 0.0;
@@ -731,6 +736,16 @@ impl VecEnv for LocomotionEnv {
     fn step(&mut self, actions: &[f32]) -> rl::Result<StepOutput> {
         self.step_task(actions)
             .map_err(|e| rl::RlError::Env(e.to_string()))
+    }
+
+    fn mirror(&self) -> Option<Mirror> {
+        let joints = crate::symmetry::joint_mirror(&self.batch.model().actuators)?;
+        let depth = self.opts.history;
+        Some(Mirror {
+            obs: crate::symmetry::frame_mirror(&joints, false).repeated(depth),
+            critic_obs: crate::symmetry::frame_mirror(&joints, true).repeated(depth),
+            actions: joints,
+        })
     }
 }
 
@@ -842,6 +857,7 @@ impl LocomotionEnv {
             let dt = self.dt;
             let e = &mut self.envs[i];
             e.qd_prev.copy_from_slice(&qd);
+            e.path.push(pos);
             e.steps += 1;
             e.ret += r;
             e.f1_sum += base[0];
@@ -885,7 +901,7 @@ impl LocomotionEnv {
                 for k in 0..2 {
                     e.end_stance(k, dt);
                 }
-                let d = (pos[0] - e.start_xy[0]).hypot(pos[1] - e.start_xy[1]);
+                let d = e.path.travelled();
                 let t = e.steps as f64;
                 let mean = |s: f64, c: u32| if c > 0 { s / c as f64 } else { 0.0 };
                 let summary = EpisodeSummary {
@@ -894,6 +910,7 @@ impl LocomotionEnv {
                     terminated: fell,
                     command: e.start_cmd,
                     distance: d,
+                    displacement: e.path.displacement(),
                     mean_speed: d / (t * dt),
                     tracking_error_x: e.err_x / t,
                     tracking_error_xy: e.err_xy / t,

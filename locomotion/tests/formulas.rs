@@ -339,6 +339,7 @@ fn episode_cot_split_and_gait_symmetry() {
         terminated: false,
         command: [1.0, 0.0, 0.0],
         distance: 10.0,
+        displacement: 9.5,
         mean_speed: 0.5,
         tracking_error_x: 0.1,
         tracking_error_xy: 0.1,

@@ -480,3 +480,48 @@ fn an_amp_condition_without_clips_is_refused_naming_amp_clips() {
     assert!(e.contains("amp_clips"), "{e}");
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// The mirror is a property of the physics, not just of names: two
+/// environments started alike, one driven by actions a_t and the other by
+/// their mirror images M a_t, observe mirror images of each other. A wrong
+/// twin or sign (a roll joint kept, a pitch joint flipped, the command's
+/// lateral part kept) breaks it within a few steps.
+#[test]
+fn mirrored_actions_give_mirrored_observations() {
+    for (robot, steps, tol) in [("g1_sagittal", 60, 1e-3), ("g1_12dof", 15, 2e-2)] {
+        let robot = Robot::by_name(robot).unwrap();
+        // A command with lateral and yaw parts, so that their signs matter.
+        let cmd = [0.6, 0.2, 0.3];
+        let mirrored_cmd = [0.6, -0.2, -0.3];
+        let mut env = LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(cmd))).unwrap();
+        let mut twin =
+            LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(mirrored_cmd))).unwrap();
+        let m = env.mirror().expect("the G1 is left–right symmetric");
+        assert!(m.obs.is_involution() && m.critic_obs.is_involution() && m.actions.is_involution());
+        let nj = env.action_dim();
+        let mut worst = 0.0f32;
+        for t in 0..steps {
+            // Asymmetric actions: each joint its own phase.
+            let a: Vec<f32> = (0..nj)
+                .map(|j| 0.4 * ((t as f32) * 0.21 + j as f32 * 0.9).sin())
+                .collect();
+            let out = env.step(&a).unwrap();
+            let out_twin = twin.step(&m.actions.apply_rows(&a)).unwrap();
+            let want = m.critic_obs.apply_rows(&out.critic_obs);
+            for (x, y) in want.iter().zip(&out_twin.critic_obs) {
+                worst = worst.max((x - y).abs());
+            }
+            assert!((out.rewards[0] - out_twin.rewards[0]).abs() < 1e-3 + tol);
+        }
+        assert!(worst < tol, "{}: mirrored observations differ by {worst}", robot.name);
+        // And the mirror really moves something: the actions were asymmetric.
+        let (o, _) = env.observe();
+        assert!(
+            m.obs
+                .apply_rows(&o)
+                .iter()
+                .zip(&o)
+                .any(|(x, y)| (x - y).abs() > 1e-2)
+        );
+    }
+}

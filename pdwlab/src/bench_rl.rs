@@ -1,5 +1,6 @@
-//! `pdwlab bench learn` (learning checks on Pendulum-v1) and `bench ppo`
-//! (PPO update time at the paper's shapes on synthetic data).
+//! `pdwlab bench learn` (learning checks on Pendulum-v1), `bench ppo`
+//! (PPO update time at the paper's shapes on synthetic data) and `bench
+//! train` (a run's whole training loop, phase by phase).
 
 use std::time::Instant;
 
@@ -168,10 +169,6 @@ pub fn ppo(
         learn.push(s.learn_seconds);
         collect.push(s.collect_seconds);
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let out = PpoBench {
         policy: policy.into(),
         transitions: envs * steps,
@@ -189,4 +186,115 @@ pub fn ppo(
         );
     }
     Ok(())
+}
+
+#[derive(Serialize)]
+struct TrainBench {
+    study: String,
+    condition: String,
+    scale: String,
+    robot: String,
+    threads: usize,
+    updates: u64,
+    transitions_per_update: usize,
+    /// Environment steps per second of the whole loop (median update).
+    env_steps_per_s: f64,
+    /// Medians over the updates after the first, seconds per update.
+    update_s: f64,
+    collect_s: f64,
+    /// Of `collect_s`: the task's step (simulation, rewards, observations).
+    env_s: f64,
+    /// Of `collect_s`: policy inference, sampling, normalisation, GAE.
+    inference_s: f64,
+    learn_s: f64,
+    /// What is left of an update: the log line, checkpoints, curriculum.
+    other_s: f64,
+    wall_s: f64,
+}
+
+/// Trains `updates` updates of one run into a temporary directory and
+/// reports the medians of its per-update timings (the first update, which
+/// warms allocations up, is left out).
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    study: &std::path::Path,
+    condition: &str,
+    scale: &str,
+    updates: u64,
+    seed: u64,
+    sets: &[String],
+    threads: usize,
+    json: bool,
+) -> Result<()> {
+    use locomotion::run::{self, RunSpec};
+    if updates < 2 {
+        bail!("--updates must be at least 2 (the first is not timed)");
+    }
+    let parsed = locomotion::Study::load(study)?;
+    let mut all_sets = sets.to_vec();
+    all_sets.push(format!("updates={updates}"));
+    all_sets.push(format!("checkpoint_every={}", updates * 2));
+    let spec = RunSpec::resolve(&parsed, condition, scale, seed, &all_sets)?;
+    let dir = std::env::temp_dir().join(format!("pdwlab-bench-train-{}", std::process::id()));
+    let mut logs = Vec::new();
+    let t0 = Instant::now();
+    let trained = run::train(&spec, &dir, threads, |l, _| logs.push(l.clone()), &|| false);
+    let wall_s = t0.elapsed().as_secs_f64();
+    std::fs::remove_dir_all(&dir)?;
+    trained?;
+    // Wall time per update from the elapsed clock, so that everything the
+    // loop does between updates counts.
+    let mut update: Vec<f64> = logs.windows(2).map(|w| w[1].elapsed_s - w[0].elapsed_s).collect();
+    let rest = &logs[1..];
+    let pick = |f: &dyn Fn(&run::UpdateLog) -> f64| {
+        let mut v: Vec<f64> = rest.iter().map(f).collect();
+        median(&mut v)
+    };
+    let collect_s = pick(&|l| l.collect_s);
+    let env_s = pick(&|l| l.env_s);
+    let inference_s = pick(&|l| l.collect_s - l.env_s);
+    let learn_s = pick(&|l| l.learn_s);
+    let update_s = median(&mut update);
+    let transitions = spec.scale.envs * spec.scale.steps_per_env;
+    let out = TrainBench {
+        study: spec.study.clone(),
+        condition: condition.into(),
+        scale: scale.into(),
+        robot: spec.scale.robot.clone(),
+        threads,
+        updates,
+        transitions_per_update: transitions,
+        env_steps_per_s: transitions as f64 / update_s,
+        update_s,
+        collect_s,
+        env_s,
+        inference_s,
+        learn_s,
+        other_s: (update_s - collect_s - learn_s).max(0.0),
+        wall_s,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!(
+            "{}/{} at {} ({}), {} threads: {:.0} env steps/s; per update {:.3} s = task step {:.3} + inference {:.3} + learn {:.3} + other {:.3}",
+            out.study,
+            out.condition,
+            out.scale,
+            out.robot,
+            out.threads,
+            out.env_steps_per_s,
+            out.update_s,
+            out.env_s,
+            out.inference_s,
+            out.learn_s,
+            out.other_s
+        );
+    }
+    Ok(())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }

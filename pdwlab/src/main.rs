@@ -295,6 +295,34 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The whole training loop of one run (task, simulator, PPO) for a few
+    /// updates: env steps per second and where each update's time goes.
+    Train {
+        /// Study file (experiments/*.toml).
+        #[arg(long)]
+        study: PathBuf,
+        /// Condition id within the study.
+        #[arg(long)]
+        condition: String,
+        /// Scale: paper, laptop or smoke.
+        #[arg(long, default_value = "laptop")]
+        scale: String,
+        /// Updates to run (overrides the scale's).
+        #[arg(long, default_value_t = 30)]
+        updates: u64,
+        /// Seed.
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+        /// Override a condition or scale field (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// PPO update time (5 epochs × 4 minibatches) on synthetic data at the paper's shapes.
     Ppo {
         /// mlp ([512, 256, 128]) or lstm (LSTM 256 + [256, 128]).
@@ -492,6 +520,18 @@ fn main() -> Result<()> {
                 json,
             } => with_threads(threads, || {
                 bench_rl::learn(&task, &policy, steps, seed, json)
+            }),
+            BenchCommand::Train {
+                study,
+                condition,
+                scale,
+                updates,
+                seed,
+                sets,
+                threads,
+                json,
+            } => with_threads(threads, || {
+                bench_rl::train(&study, &condition, &scale, updates, seed, &sets, threads, json)
             }),
             BenchCommand::Ppo {
                 policy,

@@ -431,11 +431,18 @@ pub fn up(opts: Up) -> Result<()> {
                     p.total(),
                     p.failed
                 );
-                if let Ok(t) = get_text(
-                    &url,
-                    &format!("/api/studies/{}/tables/summary?format=csv", sub.study),
-                ) {
-                    println!("\nsummary table (CSV):\n{t}");
+                // The summary (survival, tracking, CoT and gait symmetry side
+                // by side), then the paired comparison against the baseline.
+                for (table, what) in [
+                    ("summary", "summary table"),
+                    ("cot_vs_baseline", "CoT against the baseline, paired over seeds"),
+                ] {
+                    if let Ok(t) = get_text(
+                        &url,
+                        &format!("/api/studies/{}/tables/{table}?format=csv", sub.study),
+                    ) {
+                        println!("\n{what} (CSV):\n{t}");
+                    }
                 }
                 println!(
                     "see the results: {url}/   (runs: {url}/api/runs?study={})",

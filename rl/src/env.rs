@@ -34,4 +34,93 @@ pub trait VecEnv {
     fn observe(&self) -> (Vec<f32>, Vec<f32>);
     /// Applies `actions` (environment-major) and advances one step.
     fn step(&mut self, actions: &[f32]) -> Result<StepOutput>;
+    /// The environment's left–right mirror symmetry, for symmetry-augmented
+    /// PPO (rsl_rl's `symmetry_cfg`); None where it has none.
+    fn mirror(&self) -> Option<Mirror> {
+        None
+    }
+}
+
+/// A signed permutation of a vector: `out[i] = sign[i] · x[source[i]]`.
+/// A reflection is its own inverse, so applying it twice gives `x` back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SignedPermutation {
+    /// Where each entry comes from.
+    pub source: Vec<usize>,
+    /// +1 or −1 per entry.
+    pub sign: Vec<f32>,
+}
+
+impl SignedPermutation {
+    /// The identity on `n` entries.
+    pub fn identity(n: usize) -> Self {
+        SignedPermutation {
+            source: (0..n).collect(),
+            sign: vec![1.0; n],
+        }
+    }
+
+    /// Entries per row.
+    pub fn len(&self) -> usize {
+        self.source.len()
+    }
+
+    /// True for a permutation of nothing.
+    pub fn is_empty(&self) -> bool {
+        self.source.is_empty()
+    }
+
+    /// `reps` copies of this permutation side by side (a stacked history of
+    /// `reps` frames, each mirrored alike).
+    pub fn repeated(&self, reps: usize) -> Self {
+        let n = self.len();
+        SignedPermutation {
+            source: (0..reps)
+                .flat_map(|r| self.source.iter().map(move |s| r * n + s))
+                .collect(),
+            sign: (0..reps).flat_map(|_| self.sign.iter().copied()).collect(),
+        }
+    }
+
+    /// Appends `other` after this one (its indices shifted past ours).
+    pub fn then(&self, other: &SignedPermutation) -> Self {
+        let n = self.len();
+        let mut out = self.clone();
+        out.source.extend(other.source.iter().map(|s| s + n));
+        out.sign.extend_from_slice(&other.sign);
+        out
+    }
+
+    /// Checks that this is a signed permutation that undoes itself.
+    pub fn is_involution(&self) -> bool {
+        let n = self.len();
+        self.sign.len() == n
+            && self.source.iter().all(|&s| s < n)
+            && (0..n).all(|i| {
+                let j = self.source[i];
+                self.source[j] == i && self.sign[i] == self.sign[j] && self.sign[i].abs() == 1.0
+            })
+    }
+
+    /// Mirrors every row of `rows` (row-major, `len()` columns).
+    pub fn apply_rows(&self, rows: &[f32]) -> Vec<f32> {
+        let n = self.len();
+        let mut out = Vec::with_capacity(rows.len());
+        for row in rows.chunks_exact(n) {
+            out.extend(self.source.iter().zip(&self.sign).map(|(&s, &g)| g * row[s]));
+        }
+        out
+    }
+}
+
+/// How an environment's observations and actions map under its left–right
+/// reflection: the mirrored state of a state, the mirrored action of an action.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mirror {
+    /// Actor observation.
+    pub obs: SignedPermutation,
+    /// Critic observation.
+    pub critic_obs: SignedPermutation,
+    /// Action.
+    pub actions: SignedPermutation,
 }

@@ -32,7 +32,7 @@ pub mod pendulum;
 pub mod policy;
 pub mod ppo;
 
-pub use env::{StepOutput, VecEnv};
+pub use env::{Mirror, SignedPermutation, StepOutput, VecEnv};
 pub use error::{Result, RlError};
 pub use nets::Arch;
 pub use policy::Policy;

@@ -14,7 +14,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
-use crate::env::VecEnv;
+use crate::env::{Mirror, SignedPermutation, VecEnv};
 use crate::error::{Result, RlError};
 use crate::nets::{Arch, LstmState, Net, Param};
 use crate::normalizer::Normalizer;
@@ -53,6 +53,26 @@ pub struct PpoConfig {
     pub init_std: f64,
     /// Running normalisation of actor and critic observations.
     pub normalize_obs: bool,
+    /// Left–right symmetry of the policy (rsl_rl's `symmetry_cfg`); None
+    /// trains without it, as the paper does.
+    #[serde(default)]
+    pub symmetry: Option<SymmetryConfig>,
+}
+
+/// Symmetry-augmented PPO as rsl_rl ships it (Mittal et al., "Symmetry
+/// considerations for learning task symmetric robot policies", ICRA 2024):
+/// the environment says how a state and an action mirror ([`VecEnv::mirror`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SymmetryConfig {
+    /// Data augmentation: every minibatch also holds the mirrored samples
+    /// (mirrored observations and actions, the same advantages, returns and
+    /// old log-probabilities), for the surrogate and the value loss alike.
+    pub augment: bool,
+    /// Weight of the mirror loss, the mean squared difference between the
+    /// policy's mean action in the mirrored state and the mirrored mean
+    /// action (the latter held fixed); 0 leaves it out.
+    pub mirror_loss_coef: f64,
 }
 
 impl PpoConfig {
@@ -73,6 +93,7 @@ impl PpoConfig {
             max_grad_norm: 1.0,
             init_std: 1.0,
             normalize_obs: false,
+            symmetry: None,
         }
     }
 
@@ -87,6 +108,20 @@ impl PpoConfig {
         pos("steps_per_env", self.steps_per_env)?;
         pos("epochs", self.epochs)?;
         pos("minibatches", self.minibatches)?;
+        if let Some(sym) = &self.symmetry {
+            if self.arch.is_recurrent() {
+                return Err(RlError::invalid(
+                    "symmetry",
+                    "needs a feed-forward policy: a recurrent state has no mirror image",
+                ));
+            }
+            if !(sym.mirror_loss_coef.is_finite() && sym.mirror_loss_coef >= 0.0) {
+                return Err(RlError::invalid(
+                    "mirror_loss_coef",
+                    format!("must be a finite number ≥ 0, got {}", sym.mirror_loss_coef),
+                ));
+            }
+        }
         let batch = if self.arch.is_recurrent() {
             num_envs
         } else {
@@ -136,6 +171,8 @@ impl PpoConfig {
 pub struct Rollout {
     steps: usize,
     mean_reward: f64,
+    /// Seconds inside `VecEnv::step` (simulation, rewards, observations).
+    env_seconds: f64,
     obs: Vec<f32>,
     critic_obs: Vec<f32>,
     actions: Vec<f32>,
@@ -166,6 +203,15 @@ pub struct Minibatch {
     keep: Option<Tensor>,
     actor_state: Option<LstmState>,
     critic_state: Option<LstmState>,
+    /// The mirror images of `obs`, `critic_obs` and `actions`, with symmetry on.
+    mirrored: Option<MirroredBatch>,
+}
+
+#[derive(Clone, Debug)]
+struct MirroredBatch {
+    obs: Tensor,
+    critic_obs: Tensor,
+    actions: Tensor,
 }
 
 /// The loss of one minibatch and its parts.
@@ -183,6 +229,8 @@ pub struct Loss {
     pub kl: f64,
     /// Fraction of samples whose ratio was clipped.
     pub clip_fraction: f64,
+    /// Mirror loss (0 without symmetry).
+    pub mirror: f64,
 }
 
 /// What one update did.
@@ -200,6 +248,9 @@ pub struct UpdateStats {
     pub kl: f64,
     /// Mean clip fraction.
     pub clip_fraction: f64,
+    /// Mean mirror loss (0 without symmetry).
+    #[serde(default)]
+    pub mirror_loss: f64,
     /// Learning rate after the update.
     pub learning_rate: f64,
     /// Mean action std.
@@ -210,6 +261,10 @@ pub struct UpdateStats {
     pub mean_episode_return: Option<f64>,
     /// Seconds collecting.
     pub collect_seconds: f64,
+    /// Of those, seconds inside the environment's step (the rest is the
+    /// policy's inference, sampling and GAE).
+    #[serde(default)]
+    pub env_seconds: f64,
     /// Seconds learning.
     pub learn_seconds: f64,
 }
@@ -236,6 +291,8 @@ pub struct Trainer {
     pub(crate) critic_state: Option<LstmState>,
     pub(crate) update: u64,
     pub(crate) episode_returns: VecDeque<f32>,
+    /// The environment's mirror, when the config asks for symmetry.
+    pub(crate) mirror: Option<Mirror>,
 }
 
 fn tensor(data: &[f32], shape: &[usize], dtype: DType, dev: &Device) -> Result<Tensor> {
@@ -258,6 +315,28 @@ impl Trainer {
         config.validate(n)?;
         let device = Device::Cpu;
         let dims = [n, env.obs_dim(), env.critic_obs_dim(), env.action_dim()];
+        let mirror = match &config.symmetry {
+            None => None,
+            Some(_) => {
+                let m = env.mirror().ok_or_else(|| {
+                    RlError::invalid("symmetry", "the environment has no mirror symmetry")
+                })?;
+                for (what, p, want) in [
+                    ("observation", &m.obs, dims[1]),
+                    ("critic observation", &m.critic_obs, dims[2]),
+                    ("action", &m.actions, dims[3]),
+                ] {
+                    if p.len() != want || !p.is_involution() {
+                        return Err(RlError::Env(format!(
+                            "the {what} mirror must be a signed permutation of {want} entries \
+                             that undoes itself ({} entries given)",
+                            p.len()
+                        )));
+                    }
+                }
+                Some(m)
+            }
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let actor = Net::new(&mut rng, &config.arch, dims[1], dims[3], dtype, &device)?;
         let critic = Net::new(&mut rng, &config.arch, dims[2], 1, dtype, &device)?;
@@ -297,6 +376,7 @@ impl Trainer {
             critic_obs,
             update: 0,
             episode_returns: VecDeque::new(),
+            mirror,
         })
     }
 
@@ -325,15 +405,23 @@ impl Trainer {
 
     fn normalized(&mut self, train: bool) -> (Vec<f32>, Vec<f32>) {
         let (mut o, mut c) = (self.obs.clone(), self.critic_obs.clone());
+        // With a mirror the statistics also see every mirrored observation, so
+        // that they are themselves symmetric and normalisation commutes with
+        // the mirror: the mirrored samples of the update can then be built
+        // from the normalised ones.
+        let with_mirror = |x: &[f32], p: Option<&SignedPermutation>| match p {
+            Some(p) => [x, &p.apply_rows(x)].concat(),
+            None => x.to_vec(),
+        };
         if let Some(n) = &mut self.obs_norm {
             if train {
-                n.update(&o);
+                n.update(&with_mirror(&o, self.mirror.as_ref().map(|m| &m.obs)));
             }
             n.apply(&mut o);
         }
         if let Some(n) = &mut self.critic_norm {
             if train {
-                n.update(&c);
+                n.update(&with_mirror(&c, self.mirror.as_ref().map(|m| &m.critic_obs)));
             }
             n.apply(&mut c);
         }
@@ -388,6 +476,7 @@ impl Trainer {
         let mut r = Rollout {
             steps: t_len,
             mean_reward: 0.0,
+            env_seconds: 0.0,
             obs: Vec::with_capacity(t_len * n * od),
             critic_obs: Vec::with_capacity(t_len * n * cd),
             actions: Vec::with_capacity(t_len * n * ad),
@@ -423,7 +512,9 @@ impl Trainer {
                 }
                 r.log_probs.push(lp);
             }
+            let t_env = std::time::Instant::now();
             let out = env.step(&actions)?;
+            r.env_seconds += t_env.elapsed().as_secs_f64();
             for (what, got, want) in [
                 ("rewards", out.rewards.len(), n),
                 ("obs", out.obs.len(), n * od),
@@ -564,10 +655,24 @@ impl Trainer {
                 g.len(),
                 dev,
             )?;
+            let (obs, critic_obs, actions) = (
+                gather(&r.obs, od, &rows),
+                gather(&r.critic_obs, cd, &rows),
+                gather(&r.actions, ad, &rows),
+            );
+            // Symmetry is feed-forward only (validated), so rows are samples.
+            let mirrored = match &self.mirror {
+                Some(m) => Some(MirroredBatch {
+                    obs: tensor(&m.obs.apply_rows(&obs), &[k, od], dt, dev)?,
+                    critic_obs: tensor(&m.critic_obs.apply_rows(&critic_obs), &[k, cd], dt, dev)?,
+                    actions: tensor(&m.actions.apply_rows(&actions), &[k, ad], dt, dev)?,
+                }),
+                None => None,
+            };
             out.push(Minibatch {
-                obs: seq(gather(&r.obs, od, &rows), od)?,
-                critic_obs: seq(gather(&r.critic_obs, cd, &rows), cd)?,
-                actions: tensor(&gather(&r.actions, ad, &rows), &[k, ad], dt, dev)?,
+                obs: seq(obs, od)?,
+                critic_obs: seq(critic_obs, cd)?,
+                actions: tensor(&actions, &[k, ad], dt, dev)?,
                 old_log_probs: tensor(&gather(&r.log_probs, 1, &rows), &[k], dt, dev)?,
                 old_mu: tensor(&gather(&r.mu, ad, &rows), &[k, ad], dt, dev)?,
                 old_sigma: tensor(&r.sigma, &[ad], dt, dev)?,
@@ -590,6 +695,7 @@ impl Trainer {
                     .as_ref()
                     .map(|s| s.select(&idx))
                     .transpose()?,
+                mirrored,
             });
         }
         Ok(out)
@@ -604,12 +710,66 @@ impl Trainer {
                 _ => Ok(net.forward(x, None)?.0),
             }
         };
-        let mu = run(&self.actor, &mb.obs, &mb.actor_state)?;
-        let values = run(&self.critic, &mb.critic_obs, &mb.critic_state)?.squeeze(1)?;
+        let sym = self.config.symmetry.as_ref().zip(mb.mirrored.as_ref());
+        let augment = sym.is_some_and(|(s, _)| s.augment);
+        let mirror_coef = sym.map_or(0.0, |(s, _)| s.mirror_loss_coef);
+        // With symmetry the actor also sees the mirrored states (one pass over
+        // both halves); with augmentation the critic does too, and the mirrored
+        // samples carry the originals' advantages, returns and old values.
+        let (mu, mu_all) = match sym {
+            Some((_, m)) if augment || mirror_coef > 0.0 => {
+                let k = mb.obs.dim(0)?;
+                let all = self.actor.forward(&Tensor::cat(&[&mb.obs, &m.obs], 0)?, None)?.0;
+                (all.narrow(0, 0, k)?, Some(all))
+            }
+            _ => (run(&self.actor, &mb.obs, &mb.actor_state)?, None),
+        };
+        let twice = |t: &Tensor| Tensor::cat(&[t, t], 0);
+        let (values, actions, old_log_probs, advantages, old_values, returns) = match sym {
+            Some((_, m)) if augment => (
+                self.critic
+                    .forward(&Tensor::cat(&[&mb.critic_obs, &m.critic_obs], 0)?, None)?
+                    .0
+                    .squeeze(1)?,
+                Tensor::cat(&[&mb.actions, &m.actions], 0)?,
+                twice(&mb.old_log_probs)?,
+                twice(&mb.advantages)?,
+                twice(&mb.old_values)?,
+                twice(&mb.returns)?,
+            ),
+            _ => (
+                run(&self.critic, &mb.critic_obs, &mb.critic_state)?.squeeze(1)?,
+                mb.actions.clone(),
+                mb.old_log_probs.clone(),
+                mb.advantages.clone(),
+                mb.old_values.clone(),
+                mb.returns.clone(),
+            ),
+        };
+        let policy_mu = match (&mu_all, augment) {
+            (Some(all), true) => all.clone(),
+            _ => mu.clone(),
+        };
+        let mirror_loss = match (sym, &mu_all) {
+            (Some(_), Some(all)) if mirror_coef > 0.0 => {
+                let k = mu.dim(0)?;
+                let p = &self.mirror.as_ref().ok_or(RlError::Env("no mirror".into()))?.actions;
+                let (dt, dev) = (self.dtype, &self.device);
+                let src = Tensor::from_vec(
+                    p.source.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+                    p.len(),
+                    dev,
+                )?;
+                let sign = tensor(&p.sign, &[p.len()], dt, dev)?;
+                let target = mu.detach().index_select(&src, 1)?.broadcast_mul(&sign)?;
+                Some(all.narrow(0, k, k)?.sub(&target)?.sqr()?.mean_all()?)
+            }
+            _ => None,
+        };
         let log_std = self.log_std.as_tensor();
         let ad = self.dims[3] as f64;
         // log N(a; μ, σ) summed over action dimensions.
-        let z = mb.actions.sub(&mu)?.broadcast_div(&log_std.exp()?)?;
+        let z = actions.sub(&policy_mu)?.broadcast_div(&log_std.exp()?)?;
         let log_prob = z
             .sqr()?
             .affine(-0.5, 0.0)?
@@ -619,28 +779,30 @@ impl Trainer {
         let log_prob = log_prob?;
         let entropy = log_std.sum_all()?.affine(1.0, ad * 0.5 * (1.0 + LN_2PI))?;
 
-        let ratio = log_prob.sub(&mb.old_log_probs)?.exp()?;
-        let surr = mb.advantages.mul(&ratio)?.neg()?;
-        let surr_clipped = mb
-            .advantages
+        let ratio = log_prob.sub(&old_log_probs)?.exp()?;
+        let surr = advantages.mul(&ratio)?.neg()?;
+        let surr_clipped = advantages
             .mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?
             .neg()?;
         let surrogate = surr.maximum(&surr_clipped)?.mean_all()?;
 
-        let v_clipped = mb
-            .old_values
-            .add(&values.sub(&mb.old_values)?.clamp(-eps, eps)?)?;
+        let v_clipped = old_values.add(&values.sub(&old_values)?.clamp(-eps, eps)?)?;
         let value_loss = values
-            .sub(&mb.returns)?
+            .sub(&returns)?
             .sqr()?
-            .maximum(&v_clipped.sub(&mb.returns)?.sqr()?)?
+            .maximum(&v_clipped.sub(&returns)?.sqr()?)?
             .mean_all()?;
 
-        let total = surrogate
+        let mut total = surrogate
             .add(&value_loss.affine(self.config.value_coef, 0.0)?)?
             .sub(&entropy.affine(self.config.entropy_coef, 0.0)?)?;
+        if let Some(m) = &mirror_loss {
+            total = total.add(&m.affine(mirror_coef, 0.0)?)?;
+        }
 
-        // KL(old ‖ new) of the diagonal Gaussians, summed over dims, mean over samples.
+        // KL(old ‖ new) of the diagonal Gaussians, summed over dims, mean over
+        // samples. The mirrored half of an augmented batch has no old policy
+        // of its own, so it is over the collected half (`mu`).
         let sigma = log_std.exp()?.detach();
         let kl = sigma
             .broadcast_div(&mb.old_sigma)?
@@ -666,6 +828,7 @@ impl Trainer {
             entropy: scalar(&entropy)?,
             kl: scalar(&kl)?,
             clip_fraction: scalar(&clipped)?,
+            mirror: mirror_loss.as_ref().map(scalar).transpose()?.unwrap_or(0.0),
             total,
         })
     }
@@ -678,6 +841,7 @@ impl Trainer {
         let t1 = std::time::Instant::now();
         let mut stats = UpdateStats {
             mean_reward: rollout.mean_reward,
+            env_seconds: rollout.env_seconds,
             ..UpdateStats::default()
         };
         let mut count = 0.0;
@@ -707,6 +871,7 @@ impl Trainer {
                 stats.entropy += loss.entropy;
                 stats.kl += loss.kl;
                 stats.clip_fraction += loss.clip_fraction;
+                stats.mirror_loss += loss.mirror;
                 count += 1.0;
             }
         }
@@ -717,6 +882,7 @@ impl Trainer {
             &mut stats.entropy,
             &mut stats.kl,
             &mut stats.clip_fraction,
+            &mut stats.mirror_loss,
         ] {
             *x /= count;
         }

@@ -208,3 +208,125 @@ fn ppo_learns_pendulum() {
         "return went from {first:.0} to {last:.0}"
     );
 }
+
+/// Pendulum mirrored about the vertical: θ → −θ, θ̇ → −θ̇, torque → −torque.
+/// Its observation (cos θ, sin θ, θ̇) mirrors as (cos θ, −sin θ, −θ̇).
+struct MirroredPendulum(Pendulum);
+
+impl VecEnv for MirroredPendulum {
+    fn num_envs(&self) -> usize {
+        self.0.num_envs()
+    }
+    fn obs_dim(&self) -> usize {
+        self.0.obs_dim()
+    }
+    fn critic_obs_dim(&self) -> usize {
+        self.0.critic_obs_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.0.action_dim()
+    }
+    fn observe(&self) -> (Vec<f32>, Vec<f32>) {
+        self.0.observe()
+    }
+    fn step(&mut self, actions: &[f32]) -> rl::Result<rl::StepOutput> {
+        self.0.step(actions)
+    }
+    fn mirror(&self) -> Option<rl::Mirror> {
+        let obs = rl::SignedPermutation {
+            source: vec![0, 1, 2],
+            sign: vec![1.0, -1.0, -1.0],
+        };
+        Some(rl::Mirror {
+            critic_obs: obs.clone(),
+            obs,
+            actions: rl::SignedPermutation {
+                source: vec![0],
+                sign: vec![-1.0],
+            },
+        })
+    }
+}
+
+/// A name for a trainer's temporary checkpoint, unique across the parallel tests.
+fn trainer_tag(t: &Trainer) -> String {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static N: AtomicUsize = AtomicUsize::new(0);
+    format!("{}-{}", t.updates(), N.fetch_add(1, Ordering::Relaxed))
+}
+
+/// Symmetry-augmented PPO makes the policy equivariant: after training, the
+/// mean action in a mirrored state is the mirrored mean action, far more
+/// closely than without it; and a run is bit-identical when repeated.
+#[test]
+fn symmetry_augmentation_makes_the_policy_equivariant() {
+    let asymmetry = |symmetry: Option<rl::ppo::SymmetryConfig>| {
+        let config = PpoConfig {
+            symmetry,
+            normalize_obs: true,
+            ..tiny(Arch::Mlp {
+                hidden: vec![16, 16],
+            })
+        };
+        let mut env = MirroredPendulum(Pendulum::new(8, 5, true));
+        let mut trainer = Trainer::new(config, &env, 4, DType::F32).unwrap();
+        for _ in 0..30 {
+            trainer.update(&mut env).unwrap();
+        }
+        let m = env.mirror().unwrap();
+        let path = std::env::temp_dir().join(format!(
+            "rl-mirror-{}-{}.safetensors",
+            std::process::id(),
+            trainer_tag(&trainer)
+        ));
+        trainer.save(&path, &[]).unwrap();
+        let mut policy = rl::Policy::load(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let mut worst = 0.0f32;
+        let mut scale = 0.0f32;
+        for i in 0..50 {
+            let th = i as f32 * 0.37 - 9.0;
+            let o = vec![th.cos(), th.sin(), (i as f32 * 0.7).sin() * 4.0];
+            let a = policy.act(&o).unwrap();
+            let b = policy.act(&m.obs.apply_rows(&o)).unwrap();
+            worst = worst.max((b[0] + a[0]).abs());
+            scale = scale.max(a[0].abs());
+        }
+        (worst, scale)
+    };
+    let (plain, plain_scale) = asymmetry(None);
+    let sym = Some(rl::ppo::SymmetryConfig {
+        augment: true,
+        mirror_loss_coef: 1.0,
+    });
+    let (augmented, _) = asymmetry(sym.clone());
+    assert!(plain_scale > 0.05, "the plain policy moved: {plain_scale}");
+    assert!(
+        augmented < 0.3 * plain,
+        "mirror error {augmented} with symmetry against {plain} without"
+    );
+    assert_eq!(asymmetry(sym.clone()), asymmetry(sym));
+}
+
+#[test]
+fn symmetry_is_refused_for_recurrent_policies_and_mirrorless_envs() {
+    let sym = Some(rl::ppo::SymmetryConfig {
+        augment: true,
+        mirror_loss_coef: 0.0,
+    });
+    let lstm = PpoConfig {
+        symmetry: sym.clone(),
+        ..tiny(archs()[1].clone())
+    };
+    let env = MirroredPendulum(Pendulum::new(4, 0, true));
+    let err = Trainer::new(lstm, &env, 0, DType::F32).err().unwrap();
+    assert!(err.to_string().contains("symmetry"), "{err}");
+    let mlp = PpoConfig {
+        symmetry: sym,
+        ..tiny(archs()[0].clone())
+    };
+    let err = Trainer::new(mlp, &Pendulum::new(4, 0, true), 0, DType::F32)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("no mirror"), "{err}");
+}

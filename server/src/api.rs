@@ -429,6 +429,7 @@ struct StudyRecords {
     tilts: std::collections::BTreeMap<String, f64>,
     factors: std::collections::BTreeMap<String, (bool, bool)>,
     full: Option<String>,
+    tilt_pairs: Vec<(String, String)>,
 }
 
 impl StudyRecords {
@@ -460,12 +461,39 @@ impl StudyRecords {
             .skip(1)
             .find(|(_, c)| c.tilt && c.velocity_band && c.positive_work)
             .map(|(cid, _)| cid.clone());
+        // The tilt-isolating pairs (Sec. V-C): a tilted condition and the one
+        // that is the same in everything but the tilted-gravity field.
+        let tilt_pairs = conditions
+            .iter()
+            .filter(|(_, c)| c.tilt)
+            .filter_map(|(tid, t)| {
+                let flat = locomotion::Condition {
+                    tilt: false,
+                    label: String::new(),
+                    ..t.clone()
+                };
+                conditions
+                    .iter()
+                    .find(|(_, c)| {
+                        !c.tilt
+                            && locomotion::Condition {
+                                label: String::new(),
+                                // θ values are inert without the tilt.
+                                theta_init_deg: t.theta_init_deg,
+                                theta_back_deg: t.theta_back_deg,
+                                ..c.clone()
+                            } == flat
+                    })
+                    .map(|(fid, _)| (fid.clone(), tid.clone()))
+            })
+            .collect();
         Ok(StudyRecords {
             episodes,
             curves,
             tilts,
             factors,
             full,
+            tilt_pairs,
         })
     }
 
@@ -476,6 +504,7 @@ impl StudyRecords {
             tilts: &self.tilts,
             factors: &self.factors,
             full: self.full.as_deref(),
+            tilt_pairs: &self.tilt_pairs,
         }
     }
 }

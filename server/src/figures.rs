@@ -1175,6 +1175,7 @@ mod tests {
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
             full: None,
+            tilt_pairs: &[],
         };
         for (name, _) in FIGURES {
             let svg = render(name, &labels(), &none).unwrap().unwrap();

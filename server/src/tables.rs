@@ -42,6 +42,10 @@ pub struct Inputs<'a> {
     /// together), which Tables appd1 and appd2 set in bold and appd1
     /// compares with the baseline; None when the study has none.
     pub full: Option<&'a str>,
+    /// The tilt-isolating pairs (flat condition, tilted condition): two
+    /// conditions that differ in the tilted-gravity field alone (Sec. V-C:
+    /// Slope + VB against Flat + VB, Slope + VB + PW against Flat + VB + PW).
+    pub tilt_pairs: &'a [(String, String)],
 }
 
 /// The paper's names of tables this module builds under another name
@@ -74,7 +78,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 17] = [
+pub const TABLES: [(&str, &str); 18] = [
     (
         "appd1",
         "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
@@ -170,6 +174,12 @@ pub const TABLES: [(&str, &str); 17] = [
         "emergence_vs_baseline",
         "Paired crossing-update ratios (baseline / condition: > 1 is earlier) per criterion, \
          with a paired t-test of the crossing updates over seeds",
+    ),
+    (
+        "emergence_tilt",
+        "The tilt-isolating emergence comparisons (Sec. V-C): for each pair of conditions that \
+         differ in the tilted-gravity field alone, paired crossing-update ratios (flat / tilted: \
+         > 1 is earlier with the tilt) per criterion, with a paired t-test over seeds",
     ),
 ];
 
@@ -298,7 +308,7 @@ pub fn build(
     inputs: &Inputs,
 ) -> Option<Table> {
     if needs_curves(name) {
-        return build_emergence(name, study, labels, inputs.curves);
+        return build_emergence(name, study, labels, inputs.curves, inputs.tilt_pairs);
     }
     let groups = group(inputs.episodes);
     let speeds: Vec<i64> = {
@@ -1379,11 +1389,44 @@ fn crossings_by_condition(
         .collect()
 }
 
+/// Rows of paired crossing-update ratios, reference / condition, per
+/// criterion, over the seeds both have (the first column names the condition,
+/// or the pair).
+fn ratio_rows(
+    name: &str,
+    reference: &BTreeMap<u64, [Option<u64>; 3]>,
+    per_seed: &BTreeMap<u64, [Option<u64>; 3]>,
+) -> Vec<Vec<Cell>> {
+    let seeds: Vec<u64> = per_seed
+        .keys()
+        .filter(|s| reference.contains_key(s))
+        .copied()
+        .collect();
+    let mut rows = Vec::new();
+    for (k, (_, _, key)) in CRITERIA.iter().enumerate() {
+        let b: Vec<Option<u64>> = seeds.iter().map(|s| reference[s][k]).collect();
+        let c: Vec<Option<u64>> = seeds.iter().map(|s| per_seed[s][k]).collect();
+        let Ok(r) = emergence::crossing_ratio(&b, &c) else {
+            continue;
+        };
+        rows.push(vec![
+            Cell::Text(name.to_string()),
+            Cell::Text((*key).to_string()),
+            Cell::Count(r.pairs as i64),
+            Cell::MeanSd(r.ratio),
+            number(r.test.as_ref().map(|t| t.t)),
+            number(r.test.as_ref().map(|t| t.p)),
+        ]);
+    }
+    rows
+}
+
 fn build_emergence(
     name: &str,
     study: &str,
     labels: &[(String, String)],
     curves: &[(String, u64, u64, Curve)],
+    tilt_pairs: &[(String, String)],
 ) -> Option<Table> {
     let by_cond = crossings_by_condition(labels, curves);
     let criterion_heads = ["Frac.\\ $\\geq$5 $>$ 0.99", "Steps $>$ 25", "Steps $>$ 50"];
@@ -1439,39 +1482,49 @@ fn build_emergence(
                 Column::new("t", "$t$", 2),
                 Column::new("p", "$p$", 4),
             ];
-            let mut rows = Vec::new();
             let (base_label, base) = match by_cond.first() {
                 Some((_, l, b, _)) => (l.clone(), b.clone()),
                 None => (String::new(), BTreeMap::new()),
             };
-            for (_, label, per_seed, _) in by_cond.iter().skip(1) {
-                let seeds: Vec<u64> = per_seed
-                    .keys()
-                    .filter(|s| base.contains_key(s))
-                    .copied()
-                    .collect();
-                for (k, (_, _, key)) in CRITERIA.iter().enumerate() {
-                    let b: Vec<Option<u64>> = seeds.iter().map(|s| base[s][k]).collect();
-                    let c: Vec<Option<u64>> = seeds.iter().map(|s| per_seed[s][k]).collect();
-                    let Ok(r) = emergence::crossing_ratio(&b, &c) else {
-                        continue;
-                    };
-                    rows.push(vec![
-                        Cell::Text(label.clone()),
-                        Cell::Text((*key).to_string()),
-                        Cell::Count(r.pairs as i64),
-                        Cell::MeanSd(r.ratio),
-                        number(r.test.as_ref().map(|t| t.t)),
-                        number(r.test.as_ref().map(|t| t.p)),
-                    ]);
-                }
-            }
+            let rows = by_cond
+                .iter()
+                .skip(1)
+                .flat_map(|(_, label, per_seed, _)| ratio_rows(label, &base, per_seed))
+                .collect();
             Some(Table {
                 name: format!("{study}_emergence_vs_baseline"),
                 caption: format!(
                     "{study}: crossing-update ratios relative to {base_label} (paired over seeds \
                      that reached the criterion in both; two-sided paired t-test of the \
                      crossing updates)"
+                ),
+                columns,
+                rows,
+                ..Default::default()
+            })
+        }
+        "emergence_tilt" => {
+            let columns = vec![
+                Column::new("pair", "Tilted vs.\\ flat", 0),
+                Column::new("criterion", "Criterion", 0),
+                Column::new("pairs", "Seeds", 0),
+                Column::mean_sd("ratio", "Flat / tilted", 2),
+                Column::new("t", "$t$", 2),
+                Column::new("p", "$p$", 4),
+            ];
+            let find = |id: &str| by_cond.iter().find(|c| c.0 == id);
+            let rows = tilt_pairs
+                .iter()
+                .filter_map(|(flat, tilted)| Some((find(flat)?, find(tilted)?)))
+                .flat_map(|(f, t)| ratio_rows(&format!("{} vs. {}", t.1, f.1), &f.2, &t.2))
+                .collect();
+            Some(Table {
+                name: format!("{study}_emergence_tilt"),
+                caption: format!(
+                    "{study}: tilt-isolating emergence comparisons, each pair's conditions \
+                     differing in the tilted-gravity field alone (crossing-update ratio flat / \
+                     tilted, paired over seeds that reached the criterion in both; two-sided \
+                     paired t-test of the crossing updates)"
                 ),
                 columns,
                 rows,
@@ -1531,6 +1584,7 @@ mod tests {
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
                 full: None,
+                tilt_pairs: &[],
             },
         )
         .unwrap();
@@ -1570,6 +1624,7 @@ mod tests {
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
                 full: None,
+                tilt_pairs: &[],
             },
         )
         .unwrap();
@@ -1594,6 +1649,7 @@ mod tests {
                     tilts: &BTreeMap::new(),
                     factors: &BTreeMap::new(),
                     full: None,
+                    tilt_pairs: &[],
                 }
             )
             .is_none()
@@ -1611,6 +1667,7 @@ mod tests {
             tilts: &NONE,
             factors: &NO_FACTORS,
             full,
+            tilt_pairs: &[],
         }
     }
 
@@ -1862,6 +1919,7 @@ mod tests {
                 tilts: &none,
                 factors: &factors,
                 full: None,
+                tilt_pairs: &[],
             },
         )
         .unwrap();
@@ -1928,6 +1986,7 @@ mod tests {
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
             full: None,
+            tilt_pairs: &[],
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -1942,6 +2001,25 @@ mod tests {
             panic!()
         };
         assert!((ratio.mean - (20.0 / 5.0 + 24.0 / 6.0) / 2.0).abs() < 1e-12);
+        // The tilt pair (flat, pdw) is the same comparison by name; a pair
+        // naming an absent condition gives no rows.
+        let pairs = [
+            ("flat".to_string(), "pdw".to_string()),
+            ("flat".to_string(), "missing".to_string()),
+        ];
+        let tilt = build(
+            "emergence_tilt",
+            "forward",
+            &labels(),
+            &Inputs {
+                tilt_pairs: &pairs,
+                ..inputs
+            },
+        )
+        .unwrap();
+        assert_eq!(tilt.rows.len(), 3);
+        assert_eq!(tilt.rows[0][3], r.rows[0][3]);
+        assert!(matches!(&tilt.rows[0][0], Cell::Text(t) if t.contains(" vs. ")));
     }
 
     #[test]
@@ -1974,6 +2052,7 @@ mod tests {
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
             full: None,
+            tilt_pairs: &[],
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -2020,6 +2099,7 @@ mod tests {
                 tilts: &tilts,
                 factors: &BTreeMap::new(),
                 full: None,
+                tilt_pairs: &[],
             },
         )
         .unwrap();
@@ -2073,6 +2153,7 @@ mod tests {
             tilts: &BTreeMap::new(),
             factors: &BTreeMap::new(),
             full: None,
+            tilt_pairs: &[],
         };
         let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -2140,6 +2221,7 @@ mod tests {
                 tilts: &BTreeMap::new(),
                 factors: &BTreeMap::new(),
                 full: None,
+                tilt_pairs: &[],
             },
         )
         .unwrap();
@@ -2218,6 +2300,7 @@ mod tests {
             tilts: &BTreeMap::new(),
             factors: &factors,
             full: None,
+            tilt_pairs: &[],
         };
         let t = build("factorial", "omni", &labels, &inputs).unwrap();
         let expect = [-4.0, -10.0, -17.0, -14.0, -3.0];
