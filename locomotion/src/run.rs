@@ -96,12 +96,13 @@ impl RunSpec {
         c.learning_rate = self.scale.learning_rate;
         c.normalize_obs = self.scale.normalize_obs;
         c.entropy_coef = self.scale.entropy_coef;
-        c.symmetry = (self.scale.symmetry_augment || self.scale.mirror_loss_coef > 0.0).then(|| {
-            rl::ppo::SymmetryConfig {
-                augment: self.scale.symmetry_augment,
-                mirror_loss_coef: self.scale.mirror_loss_coef,
-            }
-        });
+        c.symmetry =
+            (self.scale.symmetry_augment || self.scale.mirror_loss_coef > 0.0).then(|| {
+                rl::ppo::SymmetryConfig {
+                    augment: self.scale.symmetry_augment,
+                    mirror_loss_coef: self.scale.mirror_loss_coef,
+                }
+            });
         c
     }
 

@@ -493,7 +493,8 @@ fn mirrored_actions_give_mirrored_observations() {
         // A command with lateral and yaw parts, so that their signs matter.
         let cmd = [0.6, 0.2, 0.3];
         let mirrored_cmd = [0.6, -0.2, -0.3];
-        let mut env = LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(cmd))).unwrap();
+        let mut env =
+            LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(cmd))).unwrap();
         let mut twin =
             LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(mirrored_cmd))).unwrap();
         let m = env.mirror().expect("the G1 is left–right symmetric");
@@ -513,7 +514,11 @@ fn mirrored_actions_give_mirrored_observations() {
             }
             assert!((out.rewards[0] - out_twin.rewards[0]).abs() < 1e-3 + tol);
         }
-        assert!(worst < tol, "{}: mirrored observations differ by {worst}", robot.name);
+        assert!(
+            worst < tol,
+            "{}: mirrored observations differ by {worst}",
+            robot.name
+        );
         // And the mirror really moves something: the actions were asymmetric.
         let (o, _) = env.observe();
         assert!(

@@ -244,7 +244,10 @@ pub fn train(
     trained?;
     // Wall time per update from the elapsed clock, so that everything the
     // loop does between updates counts.
-    let mut update: Vec<f64> = logs.windows(2).map(|w| w[1].elapsed_s - w[0].elapsed_s).collect();
+    let mut update: Vec<f64> = logs
+        .windows(2)
+        .map(|w| w[1].elapsed_s - w[0].elapsed_s)
+        .collect();
     let rest = &logs[1..];
     let pick = |f: &dyn Fn(&run::UpdateLog) -> f64| {
         let mut v: Vec<f64> = rest.iter().map(f).collect();

@@ -531,7 +531,9 @@ fn main() -> Result<()> {
                 threads,
                 json,
             } => with_threads(threads, || {
-                bench_rl::train(&study, &condition, &scale, updates, seed, &sets, threads, json)
+                bench_rl::train(
+                    &study, &condition, &scale, updates, seed, &sets, threads, json,
+                )
             }),
             BenchCommand::Ppo {
                 policy,

@@ -189,10 +189,18 @@ fn submit_sweep(server: &str, token: &str, sweep: &Sweep) -> Result<Submitted> {
 }
 
 /// Polls the study until every run has ended, drawing a progress bar.
-fn wait(server: &str, study: i64, quiet: bool) -> Result<StudyInfo> {
+/// Shows the study's progress until every run has ended. `check` runs once
+/// a second and ends the wait with its error (for `up`: every worker gone).
+fn wait(
+    server: &str,
+    study: i64,
+    quiet: bool,
+    check: &mut dyn FnMut() -> Result<()>,
+) -> Result<StudyInfo> {
     let tty = std::io::stderr().is_terminal();
     let mut last = String::new();
     loop {
+        check()?;
         let info: StudyInfo =
             serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
         let p = &info.progress;
@@ -248,7 +256,7 @@ pub fn submit(
         }
         return Ok(());
     }
-    let info = wait(server, sub.study, json)?;
+    let info = wait(server, sub.study, json, &mut || Ok(()))?;
     let out = SweepOutcome {
         study: sub.study,
         runs: info.progress.total(),
@@ -418,7 +426,22 @@ pub fn up(opts: Up) -> Result<()> {
     if let Some(sweep) = &opts.sweep {
         let result = submit_sweep(&url, &bound.tokens.submit, sweep).and_then(|sub| {
             println!("study {} submitted: {} runs", sub.study, sub.runs);
-            let info = wait(&url, sub.study, false)?;
+            // Runs left queued with no worker alive would wait forever.
+            let info = wait(&url, sub.study, false, &mut || {
+                let mut alive = 0;
+                for c in children.iter_mut() {
+                    if matches!(c.try_wait(), Ok(None)) {
+                        alive += 1;
+                    }
+                }
+                if alive == 0 {
+                    bail!(
+                        "every worker has exited (their errors are above); the study's \
+                         unfinished runs stay queued for `pdwlab worker --server {url}`"
+                    );
+                }
+                Ok(())
+            })?;
             Ok((sub, info))
         });
         match result {
@@ -435,7 +458,10 @@ pub fn up(opts: Up) -> Result<()> {
                 // by side), then the paired comparison against the baseline.
                 for (table, what) in [
                     ("summary", "summary table"),
-                    ("cot_vs_baseline", "CoT against the baseline, paired over seeds"),
+                    (
+                        "cot_vs_baseline",
+                        "CoT against the baseline, paired over seeds",
+                    ),
                 ] {
                     if let Ok(t) = get_text(
                         &url,

@@ -249,6 +249,34 @@ pub struct EpisodeRow {
     pub record: serde_json::Value,
 }
 
+/// The largest JSON body the server reads on its routes other than the
+/// checkpoint upload [bytes]; a worker sizes its episode batches under it.
+pub const MAX_JSON_BODY: usize = 2 * 1024 * 1024;
+
+/// Splits `rows` into consecutive batches whose serialised rows stay under
+/// `max_bytes` together (an episode of the forward-phase protocol carries its
+/// strides and is tens of kilobytes). A row over the limit alone is a batch of
+/// its own, which the server then refuses with a 413 that names the route.
+pub fn batches_under(rows: &[EpisodeRow], max_bytes: usize) -> Vec<Vec<EpisodeRow>> {
+    let mut out: Vec<Vec<EpisodeRow>> = Vec::new();
+    let mut size = 0usize;
+    for r in rows {
+        // serde_json cannot fail on these (string keys, finite or null numbers).
+        let n = serde_json::to_vec(r).map(|v| v.len()).unwrap_or(max_bytes) + 1;
+        match out.last_mut() {
+            Some(batch) if size + n <= max_bytes => {
+                batch.push(r.clone());
+                size += n;
+            }
+            _ => {
+                out.push(vec![r.clone()]);
+                size = n;
+            }
+        }
+    }
+    out
+}
+
 /// `POST /api/worker/runs/{id}/episodes`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -298,6 +326,38 @@ pub struct SweepOutcome {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 100 forward-phase-sized episodes (~40 kB each, 4 MB in all: the
+    /// laptop study's first upload, which one batch of 200 rows sent past the
+    /// server's limit) go in batches under the limit, in order, none lost.
+    #[test]
+    fn episode_batches_stay_under_the_body_limit() {
+        let rows: Vec<EpisodeRow> = (0..100)
+            .map(|i| EpisodeRow {
+                protocol: "forward_phase".into(),
+                speed: 0.0,
+                episode: i,
+                record: serde_json::json!({ "phase": vec![0.123456789f64; 2000] }),
+            })
+            .collect();
+        let whole = serde_json::to_vec(&rows).unwrap().len();
+        assert!(
+            whole > MAX_JSON_BODY,
+            "the rows together exceed the limit: {whole}"
+        );
+        let batches = batches_under(&rows, MAX_JSON_BODY / 2);
+        assert!(batches.len() > 2);
+        for b in &batches {
+            let body = serde_json::to_vec(&EpisodeBatch {
+                lease: "x".repeat(36),
+                rows: b.clone(),
+            })
+            .unwrap();
+            assert!(body.len() <= MAX_JSON_BODY / 2 + 64, "{}", body.len());
+        }
+        let flat: Vec<i64> = batches.iter().flatten().map(|r| r.episode).collect();
+        assert_eq!(flat, (0..100).collect::<Vec<_>>());
+    }
 
     #[test]
     fn statuses_round_trip_and_only_ended_ones_are_final() {

@@ -107,7 +107,12 @@ impl SignedPermutation {
         let n = self.len();
         let mut out = Vec::with_capacity(rows.len());
         for row in rows.chunks_exact(n) {
-            out.extend(self.source.iter().zip(&self.sign).map(|(&s, &g)| g * row[s]));
+            out.extend(
+                self.source
+                    .iter()
+                    .zip(&self.sign)
+                    .map(|(&s, &g)| g * row[s]),
+            );
         }
         out
     }

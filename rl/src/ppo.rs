@@ -421,7 +421,10 @@ impl Trainer {
         }
         if let Some(n) = &mut self.critic_norm {
             if train {
-                n.update(&with_mirror(&c, self.mirror.as_ref().map(|m| &m.critic_obs)));
+                n.update(&with_mirror(
+                    &c,
+                    self.mirror.as_ref().map(|m| &m.critic_obs),
+                ));
             }
             n.apply(&mut c);
         }
@@ -719,7 +722,10 @@ impl Trainer {
         let (mu, mu_all) = match sym {
             Some((_, m)) if augment || mirror_coef > 0.0 => {
                 let k = mb.obs.dim(0)?;
-                let all = self.actor.forward(&Tensor::cat(&[&mb.obs, &m.obs], 0)?, None)?.0;
+                let all = self
+                    .actor
+                    .forward(&Tensor::cat(&[&mb.obs, &m.obs], 0)?, None)?
+                    .0;
                 (all.narrow(0, 0, k)?, Some(all))
             }
             _ => (run(&self.actor, &mb.obs, &mb.actor_state)?, None),
@@ -753,7 +759,11 @@ impl Trainer {
         let mirror_loss = match (sym, &mu_all) {
             (Some(_), Some(all)) if mirror_coef > 0.0 => {
                 let k = mu.dim(0)?;
-                let p = &self.mirror.as_ref().ok_or(RlError::Env("no mirror".into()))?.actions;
+                let p = &self
+                    .mirror
+                    .as_ref()
+                    .ok_or(RlError::Env("no mirror".into()))?
+                    .actions;
                 let (dt, dev) = (self.dtype, &self.device);
                 let src = Tensor::from_vec(
                     p.source.iter().map(|&i| i as u32).collect::<Vec<_>>(),
@@ -781,9 +791,7 @@ impl Trainer {
 
         let ratio = log_prob.sub(&old_log_probs)?.exp()?;
         let surr = advantages.mul(&ratio)?.neg()?;
-        let surr_clipped = advantages
-            .mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?
-            .neg()?;
+        let surr_clipped = advantages.mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?.neg()?;
         let surrogate = surr.maximum(&surr_clipped)?.mean_all()?;
 
         let v_clipped = old_values.add(&values.sub(&old_values)?.clamp(-eps, eps)?)?;

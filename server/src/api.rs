@@ -60,7 +60,10 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/worker/claim", post(claim))
         .route("/api/worker/runs/{id}/heartbeat", post(heartbeat))
         .route("/api/worker/runs/{id}/curve", post(add_curve))
-        .route("/api/worker/runs/{id}/episodes", post(add_episodes))
+        .route(
+            "/api/worker/runs/{id}/episodes",
+            post(add_episodes).layer(DefaultBodyLimit::max(protocol::MAX_JSON_BODY)),
+        )
         .route(
             "/api/worker/runs/{id}/checkpoint",
             get(get_checkpoint)

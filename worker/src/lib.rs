@@ -341,8 +341,10 @@ fn train_and_evaluate(
                 record: episode_record(e, sagittal),
             })
             .collect();
-        for chunk in rows.chunks(200) {
-            client.episodes(run_id, lease, chunk.to_vec())?;
+        // Half the server's body limit leaves room for the envelope and for
+        // rows that serialise a little longer on the wire.
+        for batch in protocol::batches_under(&rows, protocol::MAX_JSON_BODY / 2) {
+            client.episodes(run_id, lease, batch)?;
         }
         tracing::info!(
             "run {run_id}: {} {} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",
