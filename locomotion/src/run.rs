@@ -60,8 +60,7 @@ impl RunSpec {
         let mut condition = study.condition(condition_id)?.clone();
         let mut scale = study.scale(scale_name)?.clone();
         apply_overrides(&mut condition, &mut scale, sets)?;
-        let symmetric = scale.symmetry_augment || scale.mirror_loss_coef > 0.0;
-        if symmetric && scale.arch(condition.policy).is_recurrent() {
+        if scale.symmetric() && scale.arch(condition.policy).is_recurrent() {
             return Err(LocoError::Spec {
                 at: format!("scale.{scale_name}"),
                 key: if scale.symmetry_augment {
@@ -96,13 +95,10 @@ impl RunSpec {
         c.learning_rate = self.scale.learning_rate;
         c.normalize_obs = self.scale.normalize_obs;
         c.entropy_coef = self.scale.entropy_coef;
-        c.symmetry =
-            (self.scale.symmetry_augment || self.scale.mirror_loss_coef > 0.0).then(|| {
-                rl::ppo::SymmetryConfig {
-                    augment: self.scale.symmetry_augment,
-                    mirror_loss_coef: self.scale.mirror_loss_coef,
-                }
-            });
+        c.symmetry = self.scale.symmetric().then_some(rl::ppo::SymmetryConfig {
+            augment: self.scale.symmetry_augment,
+            mirror_loss_coef: self.scale.mirror_loss_coef,
+        });
         c
     }
 

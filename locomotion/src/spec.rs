@@ -394,6 +394,12 @@ impl Scale {
         Ok(())
     }
 
+    /// Whether runs at this scale train with left–right symmetry (either
+    /// the augmentation or the mirror loss).
+    pub fn symmetric(&self) -> bool {
+        self.symmetry_augment || self.mirror_loss_coef > 0.0
+    }
+
     /// The network a condition trains at this scale.
     pub fn arch(&self, policy: PolicyKind) -> rl::Arch {
         let kind = match self.policy_override.as_str() {

@@ -316,7 +316,7 @@ fn log_values(dir: &std::path::Path) -> Vec<serde_json::Value> {
         .into_iter()
         .map(|l| {
             let mut v = serde_json::to_value(l).unwrap();
-            for k in ["elapsed_s", "collect_s", "learn_s"] {
+            for k in ["elapsed_s", "collect_s", "env_s", "learn_s"] {
                 v.as_object_mut().unwrap().remove(k);
             }
             v
@@ -488,7 +488,16 @@ fn an_amp_condition_without_clips_is_refused_naming_amp_clips() {
 /// lateral part kept) breaks it within a few steps.
 #[test]
 fn mirrored_actions_give_mirrored_observations() {
-    for (robot, steps, tol) in [("g1_sagittal", 60, 1e-3), ("g1_12dof", 15, 2e-2)] {
+    // Each entry must agree within 1e-3 + tol · |entry|. The twin is not
+    // exact: the description's left and right links are not exact mirror
+    // images (CAD inertias) and the solver meets the two feet's contacts in
+    // a fixed order, so it differs from the first step by ~2 % of an entry,
+    // and by ~8 % once a foot touches down a step earlier in one of the two.
+    // A wrong sign or twin differs by twice the entry itself (200 %). In 3-D
+    // (rapier, g1_12dof) the feet's contacts already make the ankle-roll
+    // velocities of the two differ several-fold after one step, so the 3-D
+    // robots are checked by their joint limits below instead.
+    for (robot, steps, tol) in [("g1_sagittal", 60, 0.25)] {
         let robot = Robot::by_name(robot).unwrap();
         // A command with lateral and yaw parts, so that their signs matter.
         let cmd = [0.6, 0.2, 0.3];
@@ -501,6 +510,7 @@ fn mirrored_actions_give_mirrored_observations() {
         assert!(m.obs.is_involution() && m.critic_obs.is_involution() && m.actions.is_involution());
         let nj = env.action_dim();
         let mut worst = 0.0f32;
+        let mut growth = Vec::new();
         for t in 0..steps {
             // Asymmetric actions: each joint its own phase.
             let a: Vec<f32> = (0..nj)
@@ -510,13 +520,15 @@ fn mirrored_actions_give_mirrored_observations() {
             let out_twin = twin.step(&m.actions.apply_rows(&a)).unwrap();
             let want = m.critic_obs.apply_rows(&out.critic_obs);
             for (x, y) in want.iter().zip(&out_twin.critic_obs) {
-                worst = worst.max((x - y).abs());
+                worst = worst.max(((x - y).abs() - 1e-3).max(0.0) / x.abs().max(1e-3));
             }
-            assert!((out.rewards[0] - out_twin.rewards[0]).abs() < 1e-3 + tol);
+            growth.push(worst);
+            let r = out.rewards[0];
+            assert!((r - out_twin.rewards[0]).abs() < 1e-4 + tol * r.abs());
         }
         assert!(
             worst < tol,
-            "{}: mirrored observations differ by {worst}",
+            "{}: mirrored observations differ by {worst} of an entry (worst so far, per step: {growth:?})",
             robot.name
         );
         // And the mirror really moves something: the actions were asymmetric.
@@ -528,5 +540,45 @@ fn mirrored_actions_give_mirrored_observations() {
                 .zip(&o)
                 .any(|(x, y)| (x - y).abs() > 1e-2)
         );
+    }
+}
+
+/// The 3-D robots' joint mirror, checked against the description's own
+/// asymmetric limits: mirroring a joint's twin's range gives the joint's
+/// range (left hip roll [−0.52, 2.97] rad is the right one's [−2.97, 0.52]
+/// negated), so a wrong sign or a wrong twin fails; pitch joints keep
+/// their sign, roll and yaw joints flip it.
+#[test]
+fn the_joint_mirror_maps_each_joint_range_onto_its_twin() {
+    for name in ["g1_12dof", "g1_29dof"] {
+        let model = sim::Model::resolve(&Robot::by_name(name).unwrap()).unwrap();
+        let m = locomotion::symmetry::joint_mirror(&model.actuators).expect("symmetric");
+        assert!(m.is_involution());
+        let mut flipped = 0;
+        for (i, a) in model.actuators.iter().enumerate() {
+            let (j, s) = (m.source[i], m.sign[i] as f64);
+            let b = &model.actuators[j];
+            let (lo, hi) = (s * b.limits.0, s * b.limits.1);
+            let (lo, hi) = (lo.min(hi), lo.max(hi));
+            assert!(
+                (lo - a.limits.0).abs() < 1e-6 && (hi - a.limits.1).abs() < 1e-6,
+                "{name}: {} ← {} × {s}: [{lo}, {hi}] against [{}, {}]",
+                a.name,
+                b.name,
+                a.limits.0,
+                a.limits.1
+            );
+            assert_eq!(
+                s < 0.0,
+                a.name.contains("roll") || a.name.contains("yaw"),
+                "{}",
+                a.name
+            );
+            flipped += usize::from(s < 0.0);
+            if a.name.starts_with("left_") {
+                assert_eq!(b.name, a.name.replacen("left_", "right_", 1));
+            }
+        }
+        assert!(flipped > 0);
     }
 }
