@@ -497,50 +497,48 @@ fn mirrored_actions_give_mirrored_observations() {
     // (rapier, g1_12dof) the feet's contacts already make the ankle-roll
     // velocities of the two differ several-fold after one step, so the 3-D
     // robots are checked by their joint limits below instead.
-    for (robot, steps, tol) in [("g1_sagittal", 60, 0.25)] {
-        let robot = Robot::by_name(robot).unwrap();
-        // A command with lateral and yaw parts, so that their signs matter.
-        let cmd = [0.6, 0.2, 0.3];
-        let mirrored_cmd = [0.6, -0.2, -0.3];
-        let mut env =
-            LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(cmd))).unwrap();
-        let mut twin =
-            LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(mirrored_cmd))).unwrap();
-        let m = env.mirror().expect("the G1 is left–right symmetric");
-        assert!(m.obs.is_involution() && m.critic_obs.is_involution() && m.actions.is_involution());
-        let nj = env.action_dim();
-        let mut worst = 0.0f32;
-        let mut growth = Vec::new();
-        for t in 0..steps {
-            // Asymmetric actions: each joint its own phase.
-            let a: Vec<f32> = (0..nj)
-                .map(|j| 0.4 * ((t as f32) * 0.21 + j as f32 * 0.9).sin())
-                .collect();
-            let out = env.step(&a).unwrap();
-            let out_twin = twin.step(&m.actions.apply_rows(&a)).unwrap();
-            let want = m.critic_obs.apply_rows(&out.critic_obs);
-            for (x, y) in want.iter().zip(&out_twin.critic_obs) {
-                worst = worst.max(((x - y).abs() - 1e-3).max(0.0) / x.abs().max(1e-3));
-            }
-            growth.push(worst);
-            let r = out.rewards[0];
-            assert!((r - out_twin.rewards[0]).abs() < 1e-4 + tol * r.abs());
+    let (steps, tol) = (60, 0.25);
+    let robot = Robot::by_name("g1_sagittal").unwrap();
+    // A command with lateral and yaw parts, so that their signs matter.
+    let cmd = [0.6, 0.2, 0.3];
+    let mirrored_cmd = [0.6, -0.2, -0.3];
+    let mut env = LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(cmd))).unwrap();
+    let mut twin =
+        LocomotionEnv::new(&robot, &Condition::default(), opts(1, Some(mirrored_cmd))).unwrap();
+    let m = env.mirror().expect("the G1 is left–right symmetric");
+    assert!(m.obs.is_involution() && m.critic_obs.is_involution() && m.actions.is_involution());
+    let nj = env.action_dim();
+    let mut worst = 0.0f32;
+    let mut growth = Vec::new();
+    for t in 0..steps {
+        // Asymmetric actions: each joint its own phase.
+        let a: Vec<f32> = (0..nj)
+            .map(|j| 0.4 * ((t as f32) * 0.21 + j as f32 * 0.9).sin())
+            .collect();
+        let out = env.step(&a).unwrap();
+        let out_twin = twin.step(&m.actions.apply_rows(&a)).unwrap();
+        let want = m.critic_obs.apply_rows(&out.critic_obs);
+        for (x, y) in want.iter().zip(&out_twin.critic_obs) {
+            worst = worst.max(((x - y).abs() - 1e-3).max(0.0) / x.abs().max(1e-3));
         }
-        assert!(
-            worst < tol,
-            "{}: mirrored observations differ by {worst} of an entry (worst so far, per step: {growth:?})",
-            robot.name
-        );
-        // And the mirror really moves something: the actions were asymmetric.
-        let (o, _) = env.observe();
-        assert!(
-            m.obs
-                .apply_rows(&o)
-                .iter()
-                .zip(&o)
-                .any(|(x, y)| (x - y).abs() > 1e-2)
-        );
+        growth.push(worst);
+        let r = out.rewards[0];
+        assert!((r - out_twin.rewards[0]).abs() < 1e-4 + tol * r.abs());
     }
+    assert!(
+        worst < tol,
+        "{}: mirrored observations differ by {worst} of an entry (worst so far, per step: {growth:?})",
+        robot.name
+    );
+    // And the mirror really moves something: the actions were asymmetric.
+    let (o, _) = env.observe();
+    assert!(
+        m.obs
+            .apply_rows(&o)
+            .iter()
+            .zip(&o)
+            .any(|(x, y)| (x - y).abs() > 1e-2)
+    );
 }
 
 /// The 3-D robots' joint mirror, checked against the description's own

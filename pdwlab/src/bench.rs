@@ -74,8 +74,7 @@ pub fn sim(
         let physics = (done * decimation * envs) as f64;
         rates.push(physics / start.elapsed().as_secs_f64());
     }
-    rates.sort_by(f64::total_cmp);
-    let median = rates[rates.len() / 2];
+    let median = median(&mut rates);
     let fell = batch.frames().filter(|f| f.base_pos[2] < 0.5).count();
     if fell > 0 {
         tracing::warn!("{fell} of {envs} environments fell during the benchmark");
@@ -99,4 +98,11 @@ pub fn sim(
         );
     }
     Ok(())
+}
+
+/// The median of `v` (the upper one of an even count), sorting it in place:
+/// what every benchmark here reports, since these machines are noisy.
+pub(crate) fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }

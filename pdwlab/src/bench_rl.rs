@@ -12,6 +12,8 @@ use serde::Serialize;
 
 use rl::pendulum::{PENDULUM_ENVS, ppo_config as pendulum_config};
 
+use crate::bench::median;
+
 #[derive(Serialize)]
 struct LearnResult {
     task: String,
@@ -295,9 +297,4 @@ pub fn train(
         );
     }
     Ok(())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
