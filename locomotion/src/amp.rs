@@ -29,6 +29,7 @@ use sim::math::{Transform, quat_to_matrix};
 use sim::{Model, Robot, SensorFrame};
 
 use crate::error::{LocoError, Result};
+use crate::spec::AmpReward;
 
 /// Key bodies of Φ: both ankles and both wrists (Table impl_amp: 12 values).
 pub const KEY_LINKS: [&str; 4] = [
@@ -478,6 +479,23 @@ fn angular_velocity(a: [f64; 4], b: [f64; 4], h: f64) -> [f64; 3] {
     [x, y, z].map(|v| v / s * angle / h)
 }
 
+/// r = w_task r^task + w_style r^AMP s, with s = Δt under
+/// [`AmpReward::Dt`] and s = 1 under [`AmpReward::Literal`] (Sec. III-E).
+pub fn mix(
+    scaling: AmpReward,
+    task_weight: f64,
+    style_weight: f64,
+    task: f64,
+    style: f32,
+    dt: f64,
+) -> f64 {
+    let scale = match scaling {
+        AmpReward::Dt => dt,
+        AmpReward::Literal => 1.0,
+    };
+    task_weight * task + style_weight * style as f64 * scale
+}
+
 /// The motion prior of one batch of environments: Φ of each environment's
 /// current state, the discriminator, the reference set, the reward mix,
 /// and the transitions of the rollout in progress.
@@ -487,6 +505,7 @@ pub struct MotionPrior {
     discriminator: Discriminator,
     task_weight: f64,
     style_weight: f64,
+    scaling: AmpReward,
     /// Φ(s_t) per environment.
     current: Vec<f32>,
     /// Transitions seen since the last discriminator update.
@@ -506,6 +525,7 @@ impl MotionPrior {
         config: AmpConfig,
         task_weight: f64,
         style_weight: f64,
+        scaling: AmpReward,
         dt: f64,
         seed: u64,
     ) -> Result<Self> {
@@ -523,6 +543,7 @@ impl MotionPrior {
             discriminator,
             task_weight,
             style_weight,
+            scaling,
             current: Vec::new(),
             pending: Vec::new(),
             style_sum: 0.0,
@@ -571,11 +592,19 @@ impl MotionPrior {
         Ok(style)
     }
 
-    /// r = w_task r^task + w_style r^AMP Δt (Sec. III-E: 0.9 and 0.1). The
-    /// task terms are rates times Δt (tab:impl_basereward), so r^AMP is
-    /// taken per control step the same way.
+    /// r = w_task r^task + w_style r^AMP (Sec. III-E: 0.9 and 0.1), with
+    /// r^AMP times Δt under [`AmpReward::Dt`] (the task terms are rates
+    /// times Δt, tab:impl_basereward) and as printed under
+    /// [`AmpReward::Literal`].
     pub fn mix(&self, task: f64, style: f32, dt: f64) -> f64 {
-        self.task_weight * task + self.style_weight * style as f64 * dt
+        mix(
+            self.scaling,
+            self.task_weight,
+            self.style_weight,
+            task,
+            style,
+            dt,
+        )
     }
 
     /// After a PPO update: the rollout's transitions into the replay
@@ -746,5 +775,25 @@ mod tests {
         let robot = Robot::by_name("g1_12dof").unwrap();
         let e = load_clips("", &robot).unwrap_err().to_string();
         assert!(e.contains("amp_clips"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod mix_tests {
+    use super::*;
+
+    /// On one fixed transition (r^task = 0.02 per step, r^AMP = 0.6,
+    /// Δt = 0.02 s): "dt" adds 0.1 · 0.6 · 0.02, "literal" 0.1 · 0.6, so
+    /// the style part differs by 1/Δt = 50 and the task part not at all.
+    #[test]
+    fn amp_reward_scales_the_style_part_by_dt_or_not() {
+        let (task, style, dt) = (0.02, 0.6f32, 0.02);
+        let d = mix(AmpReward::Dt, 0.9, 0.1, task, style, dt);
+        let l = mix(AmpReward::Literal, 0.9, 0.1, task, style, dt);
+        let style = style as f64;
+        assert!((d - (0.9 * task + 0.1 * style * dt)).abs() < 1e-12, "{d}");
+        assert!((l - (0.9 * task + 0.1 * style)).abs() < 1e-12, "{l}");
+        let ratio = (l - 0.9 * task) / (d - 0.9 * task);
+        assert!((ratio - 1.0 / dt).abs() < 1e-6, "{ratio}");
     }
 }

@@ -131,8 +131,9 @@ impl RunSpec {
     }
 }
 
-/// One line of the training log.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One line of the training log, and one row of a run's curve as the
+/// worker uploads it and the server stores it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateLog {
     /// Updates done (1 after the first).
     pub update: u64,
@@ -576,6 +577,14 @@ pub struct EvalReport {
     pub gait_symmetry: Option<f64>,
     /// Mean step events per episode.
     pub step_events: f64,
+    /// Mean progress along the commanded direction [m]
+    /// (`EpisodeSummary::progress`).
+    pub progress: f64,
+    /// Fraction of the moving-command episodes that are stuck
+    /// (`EpisodeSummary::stuck`); None without moving commands.
+    pub stuck_rate: Option<f64>,
+    /// Its complement, the tracking rate (`EpisodeSummary::tracking`).
+    pub tracking_rate: Option<f64>,
     /// Mean positive-work shares of the sagittal groups (ankle pitch, knee,
     /// hip pitch) [%].
     pub group_work_shares: Option<[f64; 3]>,
@@ -728,6 +737,9 @@ pub fn evaluate(
         cot_neg: mean_opt(&|e| e.cot_split().map(|c| c.1)),
         gait_symmetry: mean_opt(&|e| e.gait_symmetry()),
         step_events: mean(&|e| e.step_events as f64),
+        progress: mean(&|e| e.progress),
+        stuck_rate: mean_opt(&|e| e.stuck().map(|s| if s { 1.0 } else { 0.0 })),
+        tracking_rate: mean_opt(&|e| e.tracking().map(|s| if s { 1.0 } else { 0.0 })),
         group_work_shares: {
             let shares: Vec<[f64; 3]> = records
                 .iter()

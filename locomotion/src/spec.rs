@@ -77,6 +77,32 @@ pub enum VbCap {
     Relative,
 }
 
+/// How r^AMP enters the reward (Sec. III-E, r = 0.9 r^task + 0.1 r^AMP).
+/// The paper's task terms are rates times Δt (r_t = Δt Σ w_i f_i,
+/// tab:impl_basereward) while r^AMP ∈ [0, 1] is per transition, so the
+/// printed equation has two readings, and each contradicts one sentence of
+/// the paper: taken literally, style outweighs tracking; scaled by Δt,
+/// style is 50× smaller and may not shape the gait.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AmpReward {
+    /// r = w_task r^task + w_style r^AMP Δt: r^AMP taken as a rate, like
+    /// the task terms.
+    Dt,
+    /// r = w_task r^task + w_style r^AMP, the equation as printed.
+    Literal,
+}
+
+impl AmpReward {
+    /// The stored name ("dt", "literal").
+    pub fn name(self) -> &'static str {
+        match self {
+            AmpReward::Dt => "dt",
+            AmpReward::Literal => "literal",
+        }
+    }
+}
+
 /// Policy (and critic) architecture.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -146,6 +172,9 @@ settings! {
         amp_task_weight: f64 = 0.9,
         /// Weight of r^AMP (0.1).
         amp_style_weight: f64 = 0.1,
+        /// How r^AMP is scaled in the mix: "dt" (r^AMP Δt) or "literal"
+        /// (the printed equation); see `AmpReward`.
+        amp_reward: AmpReward = AmpReward::Dt,
         /// "lstm" (Sec. IV-B) or "mlp" (App. app:arch).
         policy: PolicyKind = PolicyKind::Lstm,
     }

@@ -217,10 +217,28 @@ impl PhaseBin {
     }
 }
 
-/// Per-speed-bin stride sums of one episode or of a pool of them.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// Per-speed-bin stride sums of one episode or of a pool of them. In JSON
+/// an object keyed by the bin index as a string.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 #[serde(transparent)]
 pub struct PhaseBins(pub BTreeMap<usize, PhaseBin>);
+
+impl<'de> Deserialize<'de> for PhaseBins {
+    /// Reads the keys as strings and parses them: inside a flattened record
+    /// (`metrics::EpisodeRecord`) serde buffers the object, and its buffer
+    /// does not turn a string key into an integer as serde_json does.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let raw = BTreeMap::<String, PhaseBin>::deserialize(d)?;
+        raw.into_iter()
+            .map(|(k, v)| {
+                k.parse::<usize>().map(|k| (k, v)).map_err(|_| {
+                    serde::de::Error::custom(format!("phase bin `{k}` is not an index"))
+                })
+            })
+            .collect::<Result<_, _>>()
+            .map(PhaseBins)
+    }
+}
 
 impl PhaseBins {
     /// Whether no stride fell in any bin.

@@ -77,7 +77,7 @@ pub struct AmpOptions {
 }
 
 /// One finished episode, as the evaluation reports it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {
     /// Environment index.
     pub env: usize,
@@ -99,6 +99,13 @@ pub struct EpisodeSummary {
     pub tracking_error_x: f64,
     /// (1/T) Σ ‖v_xy − c_v‖ (planar form) [m/s].
     pub tracking_error_xy: f64,
+    /// Progress along the commanded direction [m]: Σ_t (v_xy · ĉ_v) Δt in
+    /// the yaw frame (ĉ_v the command in force; 0 while it is zero).
+    #[serde(default)]
+    pub progress: f64,
+    /// The distance the command asked for [m]: Σ_t ‖c_v‖ Δt.
+    #[serde(default)]
+    pub commanded_distance: f64,
     /// W⁺ [J]: Σ_t Σ_j [τ q̇]₊ Δt, per joint before summing.
     pub work_pos: f64,
     /// W⁻ [J]: Σ_t Σ_j |min(τ q̇, 0)| Δt.
@@ -121,42 +128,6 @@ pub struct EpisodeSummary {
     /// the task records strides.
     #[serde(default, skip_serializing_if = "PhaseBins::is_empty")]
     pub phase: PhaseBins,
-}
-
-impl EpisodeSummary {
-    /// CoT = (W⁺ + W⁻) / (m g d) (Sec. IV-D), None under 0.5 m.
-    pub fn cot(&self) -> Option<f64> {
-        (self.distance >= 0.5)
-            .then(|| (self.work_pos + self.work_neg) / (COT_MASS * G * self.distance))
-    }
-
-    /// CoT⁺ and CoT⁻.
-    pub fn cot_split(&self) -> Option<(f64, f64)> {
-        (self.distance >= 0.5).then(|| {
-            let d = COT_MASS * G * self.distance;
-            (self.work_pos / d, self.work_neg / d)
-        })
-    }
-
-    /// Positive work ratio W⁺ / (W⁺ + W⁻) (Sec. IV-D); None without work.
-    pub fn positive_work_ratio(&self) -> Option<f64> {
-        let total = self.work_pos + self.work_neg;
-        (total > 0.0).then(|| self.work_pos / total)
-    }
-
-    /// Gait symmetry min(T̄_L, T̄_R) / max(T̄_L, T̄_R) (Sec. IV-D); None
-    /// when neither foot ever touched down.
-    pub fn gait_symmetry(&self) -> Option<f64> {
-        let [l, r] = self.stance_mean;
-        (l.max(r) > 0.0).then(|| l.min(r) / l.max(r))
-    }
-
-    /// Shares of positive work within the three sagittal groups [%]
-    /// (ankle pitch, knee, hip pitch; Sec. IV-D), None without any.
-    pub fn group_work_shares(&self) -> Option<[f64; 3]> {
-        let total: f64 = self.group_work_pos.iter().sum();
-        (total > 0.0).then(|| self.group_work_pos.map(|w| 100.0 * w / total))
-    }
 }
 
 /// What one PPO update's rollout did, for the training log.
@@ -196,6 +167,8 @@ struct EnvState {
     path: PathLength,
     err_x: f64,
     err_xy: f64,
+    progress: f64,
+    commanded: f64,
     work_pos: f64,
     work_neg: f64,
     group_work: [f64; 3],
@@ -389,6 +362,8 @@ impl LocomotionEnv {
                     path: PathLength::default(),
                     err_x: 0.0,
                     err_xy: 0.0,
+                    progress: 0.0,
+                    commanded: 0.0,
                     work_pos: 0.0,
                     work_neg: 0.0,
                     group_work: [0.0; 3],
@@ -407,6 +382,7 @@ impl LocomotionEnv {
                 a.config.clone(),
                 condition.amp_task_weight,
                 condition.amp_style_weight,
+                condition.amp_reward,
                 dt,
                 opts.seed,
             )?),
@@ -639,6 +615,8 @@ impl LocomotionEnv {
         e.path = PathLength::start(xy);
         e.err_x = 0.0;
         e.err_xy = 0.0;
+        e.progress = 0.0;
+        e.commanded = 0.0;
         e.work_pos = 0.0;
         e.work_neg = 0.0;
         e.group_work = [0.0; 3];
@@ -840,6 +818,14 @@ impl LocomotionEnv {
             let c = self.envs[i].cmd.current;
             let err_x = (v[0] as f64 - c[0]).abs();
             let err_xy = (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]);
+            // Progress along the commanded direction, both in the yaw frame,
+            // so an arc under a turning command progresses all along it.
+            let c_speed = c[0].hypot(c[1]);
+            let along = if c_speed > 0.0 {
+                (v[0] as f64 * c[0] + v[1] as f64 * c[1]) / c_speed
+            } else {
+                0.0
+            };
             let wp: f64 = frame.work_pos.iter().map(|x| *x as f64).sum();
             let wn: f64 = frame.work_neg.iter().map(|x| *x as f64).sum();
             let mut group_work = [0.0; 3];
@@ -864,6 +850,8 @@ impl LocomotionEnv {
             self.window_f1 += base[0];
             e.err_x += err_x;
             e.err_xy += err_xy;
+            e.progress += along * dt;
+            e.commanded += c_speed * dt;
             e.work_pos += wp;
             e.work_neg += wn;
             for (a, w) in e.group_work.iter_mut().zip(group_work) {
@@ -914,6 +902,8 @@ impl LocomotionEnv {
                     mean_speed: d / (t * dt),
                     tracking_error_x: e.err_x / t,
                     tracking_error_xy: e.err_xy / t,
+                    progress: e.progress,
+                    commanded_distance: e.commanded,
                     work_pos: e.work_pos,
                     work_neg: e.work_neg,
                     step_events: e.step_events,

@@ -105,6 +105,10 @@ pub fn eval(
             "tracking_error": r.tracking_error,
             "mean_speed": r.mean_speed,
             "distance": r.distance,
+            "displacement": r.displacement,
+            "progress": r.progress,
+            "stuck_rate": r.stuck_rate,
+            "tracking_rate": r.tracking_rate,
             "cot": r.cot,
             "cot_pos": r.cot_pos,
             "cot_neg": r.cot_neg,
@@ -120,7 +124,7 @@ pub fn eval(
     } else {
         let o = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
         println!(
-            "{} {} episodes at {:.2} m/s: survival {:.3}, tracking error {:.3} m/s, mean speed {:.3} m/s, distance {:.2} m, CoT {} (+{} / −{}), gait symmetry {}, step events {:.1}",
+            "{} {} episodes at {:.2} m/s: survival {:.3}, tracking error {:.3} m/s, mean speed {:.3} m/s, distance {:.2} m (displacement {:.2} m, progress {:.2} m), stuck {}, CoT {} (+{} / −{}), gait symmetry {}, step events {:.1}",
             r.episodes,
             protocol.name(),
             r.speed,
@@ -128,6 +132,9 @@ pub fn eval(
             r.tracking_error,
             r.mean_speed,
             r.distance,
+            r.displacement,
+            r.progress,
+            o(r.stuck_rate),
             o(r.cot),
             o(r.cot_pos),
             o(r.cot_neg),

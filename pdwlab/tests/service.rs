@@ -10,6 +10,27 @@ use std::time::Duration;
 use common::*;
 use serde_json::{Value, json};
 
+/// A curve row as the worker sends it (`UpdateLog`), at update `u`.
+fn update_row(u: u64) -> Value {
+    serde_json::to_value(locomotion::run::UpdateLog {
+        update: u,
+        ..Default::default()
+    })
+    .unwrap()
+}
+
+/// An episode record whose `distance` is not a number.
+fn mistyped_record() -> Value {
+    let mut r = episode_record();
+    r["distance"] = json!("far");
+    r
+}
+
+/// An episode record as the worker sends it, every field at its default.
+fn episode_record() -> Value {
+    serde_json::to_value(locomotion::metrics::EpisodeRecord::default()).unwrap()
+}
+
 /// `pdwlab up` on `data` with two workers, submitting `study` at smoke scale
 /// with `extra` arguments, until every run has ended; asserts it succeeded
 /// and returns its standard output.
@@ -506,6 +527,33 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
         ),
         (
             "post",
+            format!("{}/api/worker/runs/{run}/curve", s.url),
+            sub(json!({"lease": "x", "rows": [{"update": 1, "mean_reward": "high"}]})),
+            422,
+            "rows[0]: mean_reward",
+        ),
+        (
+            "post",
+            format!("{}/api/worker/runs/{run}/episodes", s.url),
+            sub(
+                json!({"lease": "x", "rows": [{"protocol": "fixed_speed", "speed": 1.0,
+                "episode": 0, "record": {"terminated": false}}]}),
+            ),
+            422,
+            "rows[0].record: missing field `env`",
+        ),
+        (
+            "post",
+            format!("{}/api/worker/runs/{run}/episodes", s.url),
+            sub(
+                json!({"lease": "x", "rows": [{"protocol": "fixed_speed", "speed": 1.0,
+                "episode": 0, "record": mistyped_record()}]}),
+            ),
+            422,
+            "rows[0].record: distance: invalid type",
+        ),
+        (
+            "post",
             format!("{}/api/worker/runs/{run}/heartbeat", s.url),
             sub(json!({"lease": "stale"})),
             409,
@@ -668,13 +716,13 @@ fn a_resent_batch_is_stored_once() {
     let s = Server::start(&data, 60, "127.0.0.1:0");
     submit(&s, &["flat"], &[1], &[]);
     let (run, lease) = claim(&s);
-    let rows = json!([{ "update": 1, "mean_reward": 0.1 }, { "update": 2, "mean_reward": 0.2 }]);
+    let rows = json!([update_row(1), update_row(2)]);
     let path = format!("/api/worker/runs/{run}/curve");
     let first = worker_post(&s, &path, json!({ "lease": lease, "rows": rows }));
     let again = worker_post(&s, &path, json!({ "lease": lease, "rows": rows }));
     assert_eq!(first, (200, json!({ "stored": 2, "sent": 2 })));
     assert_eq!(again, (200, json!({ "stored": 0, "sent": 2 })));
-    let ep = json!([{ "protocol": "fixed_speed", "speed": 1.0, "episode": 0, "record": { "terminated": false } }]);
+    let ep = json!([{ "protocol": "fixed_speed", "speed": 1.0, "episode": 0, "record": episode_record() }]);
     let path = format!("/api/worker/runs/{run}/episodes");
     assert_eq!(
         worker_post(&s, &path, json!({ "lease": lease, "rows": ep })).1["stored"],
@@ -783,7 +831,7 @@ fn a_cancelled_run_tells_its_worker_and_refuses_its_results() {
     let (status, e) = worker_post(
         &s,
         &format!("/api/worker/runs/{run}/curve"),
-        json!({ "lease": lease, "rows": [{ "update": 1 }] }),
+        json!({ "lease": lease, "rows": [update_row(1)] }),
     );
     assert_eq!(status, 409, "{e}");
     assert!(e["error"].as_str().unwrap().contains("cancelled"), "{e}");

@@ -229,16 +229,20 @@ pub struct HeartbeatReply {
 /// `POST /api/worker/runs/{id}/curve`: logged updates, in order.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct CurveBatch {
+pub struct CurveBatch<R = serde_json::Value> {
     /// The lease token.
     pub lease: String,
-    /// One object per update, each with an integer `update`.
-    pub rows: Vec<serde_json::Value>,
+    /// One row per update (`locomotion::run::UpdateLog` on both ends of an
+    /// upload), each with an integer `update`.
+    pub rows: Vec<R>,
 }
 
-/// One evaluation episode as the server stores it.
+/// One evaluation episode as the server stores it. `R` is the record's
+/// type: `locomotion::metrics::EpisodeRecord` on both ends of an upload
+/// (this crate stays free of the simulator), raw JSON where a client only
+/// passes records through.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeRow {
+pub struct EpisodeRow<R = serde_json::Value> {
     /// The protocol (`fixed_speed`, …).
     pub protocol: String,
     /// Commanded forward speed [m/s] (0 where the protocol draws commands).
@@ -246,7 +250,7 @@ pub struct EpisodeRow {
     /// Index within (protocol, speed).
     pub episode: i64,
     /// The record: `locomotion`'s episode summary plus its derived metrics.
-    pub record: serde_json::Value,
+    pub record: R,
 }
 
 /// The largest JSON body the server reads on its routes other than the
@@ -257,8 +261,11 @@ pub const MAX_JSON_BODY: usize = 2 * 1024 * 1024;
 /// `max_bytes` together (an episode of the forward-phase protocol carries its
 /// strides and is tens of kilobytes). A row over the limit alone is a batch of
 /// its own, which the server then refuses with a 413 that names the route.
-pub fn batches_under(rows: &[EpisodeRow], max_bytes: usize) -> Vec<Vec<EpisodeRow>> {
-    let mut out: Vec<Vec<EpisodeRow>> = Vec::new();
+pub fn batches_under<R: Serialize + Clone>(
+    rows: &[EpisodeRow<R>],
+    max_bytes: usize,
+) -> Vec<Vec<EpisodeRow<R>>> {
+    let mut out: Vec<Vec<EpisodeRow<R>>> = Vec::new();
     let mut size = 0usize;
     for r in rows {
         // serde_json cannot fail on these (string keys, finite or null numbers).
@@ -280,11 +287,11 @@ pub fn batches_under(rows: &[EpisodeRow], max_bytes: usize) -> Vec<Vec<EpisodeRo
 /// `POST /api/worker/runs/{id}/episodes`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct EpisodeBatch {
+pub struct EpisodeBatch<R = serde_json::Value> {
     /// The lease token.
     pub lease: String,
     /// Episodes; one already stored (same protocol, speed, index) is skipped.
-    pub rows: Vec<EpisodeRow>,
+    pub rows: Vec<EpisodeRow<R>>,
 }
 
 /// `POST /api/worker/runs/{id}/fail`.

@@ -433,6 +433,7 @@ struct StudyRecords {
     factors: std::collections::BTreeMap<String, (bool, bool)>,
     full: Option<String>,
     tilt_pairs: Vec<(String, String)>,
+    amp_rewards: std::collections::BTreeMap<String, locomotion::spec::AmpReward>,
 }
 
 impl StudyRecords {
@@ -490,6 +491,11 @@ impl StudyRecords {
                     .map(|(fid, _)| (fid.clone(), tid.clone()))
             })
             .collect();
+        let amp_rewards = conditions
+            .iter()
+            .filter(|(_, c)| c.amp)
+            .map(|(cid, c)| (cid.clone(), c.amp_reward))
+            .collect();
         Ok(StudyRecords {
             episodes,
             curves,
@@ -497,6 +503,7 @@ impl StudyRecords {
             factors,
             full,
             tilt_pairs,
+            amp_rewards,
         })
     }
 
@@ -508,6 +515,7 @@ impl StudyRecords {
             factors: &self.factors,
             full: self.full.as_deref(),
             tilt_pairs: &self.tilt_pairs,
+            amp_rewards: &self.amp_rewards,
         }
     }
 }
@@ -694,7 +702,28 @@ async fn add_curve(
     require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let b: CurveBatch = parse_body(&body)?;
-    let new = s.store.add_curve(id, &b.lease, &b.rows).await?;
+    let rows = b
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            // `update` first: the row's key, and the one a client most
+            // often gets wrong.
+            if r.get("update")
+                .and_then(serde_json::Value::as_i64)
+                .is_none_or(|u| u < 1)
+            {
+                return Err(ServerError::invalid(
+                    format!("rows[{i}].update"),
+                    "every row needs an integer `update` ≥ 1",
+                ));
+            }
+            serde_path_to_error::deserialize::<_, locomotion::run::UpdateLog>(r).map_err(|e| {
+                ServerError::invalid(format!("rows[{i}]"), format!("{}: {}", e.path(), e.inner()))
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let new = s.store.add_curve(id, &b.lease, &rows).await?;
     Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
 }
 
@@ -707,7 +736,23 @@ async fn add_episodes(
     require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let b: EpisodeBatch = parse_body(&body)?;
-    let new = s.store.add_episodes(id, &b.lease, &b.rows).await?;
+    // Typed here, so a record the tables could not read is refused whole
+    // (422 naming the row and field) before anything is written.
+    let rows = b
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            Ok(protocol::EpisodeRow {
+                protocol: r.protocol.clone(),
+                speed: r.speed,
+                episode: r.episode,
+                record: locomotion::metrics::EpisodeRecord::from_json(&r.record)
+                    .map_err(|e| ServerError::invalid(format!("rows[{i}].record"), e))?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let new = s.store.add_episodes(id, &b.lease, &rows).await?;
     Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
 }
 

@@ -47,6 +47,15 @@ pub enum ServerError {
     /// A figure could not be drawn.
     #[error("figure: {0}")]
     Figure(String),
+    /// A stored record does not read as the current type (a field missing
+    /// or of the wrong type): names the record and the field.
+    #[error("stored {what}: {problem}")]
+    Stored {
+        /// Which record (`run 3 episode fixed_speed 1.0 #2`).
+        what: String,
+        /// The field and what is wrong with it.
+        problem: String,
+    },
 }
 
 impl ServerError {
@@ -83,7 +92,8 @@ impl ServerError {
             ServerError::Db(_)
             | ServerError::Migrate(_)
             | ServerError::Io { .. }
-            | ServerError::Figure(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            | ServerError::Figure(_)
+            | ServerError::Stored { .. } => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
 }

@@ -11,13 +11,13 @@ use std::collections::{BTreeMap, BTreeSet};
 use analysis::describe::MeanSd;
 use analysis::emergence::{self, Curve};
 use analysis::speed;
+use locomotion::metrics::EpisodeRecord;
 use locomotion::stride::{self, PhaseBins};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use crate::store::StudyEpisode;
-use crate::tables::{FIXED_SPEED, FORWARD_PHASE, Inputs, survived};
+use crate::tables::{Inputs, Selection, finite};
 
 /// Figures every study offers: (name, what it shows).
 pub const FIGURES: [(&str, &str); 5] = [
@@ -86,21 +86,17 @@ fn msd(xs: &[f64]) -> Option<MeanSd> {
     }
 }
 
-fn field(r: &Value, k: &str) -> Option<f64> {
-    r.get(k).and_then(Value::as_f64).filter(|v| v.is_finite())
-}
-
 fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
-/// Per (condition, seed): the records of one protocol.
-fn by_seed<'a>(
-    episodes: &'a [StudyEpisode],
-    protocol: &str,
-) -> BTreeMap<(String, u64), Vec<&'a Value>> {
-    let mut out: BTreeMap<(String, u64), Vec<&Value>> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == protocol) {
+/// Per (condition, seed): the records of one selection.
+fn by_seed(
+    episodes: &[StudyEpisode],
+    selection: Selection,
+) -> BTreeMap<(String, u64), Vec<&EpisodeRecord>> {
+    let mut out: BTreeMap<(String, u64), Vec<&EpisodeRecord>> = BTreeMap::new();
+    for e in selection.of(episodes) {
         out.entry((e.condition.clone(), e.seed))
             .or_default()
             .push(&e.row.record);
@@ -144,11 +140,13 @@ pub fn cot_decomp_data(labels: &[(String, String)], episodes: &[StudyEpisode]) -
     // (condition, speed mm/s) → per seed (CoT⁺, CoT⁻, CoT).
     type PerSeed = BTreeMap<u64, [Vec<f64>; 3]>;
     let mut per: BTreeMap<(String, i64), PerSeed> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == FIXED_SPEED) {
+    for e in Selection::FixedSpeed.of(episodes) {
         let r = &e.row.record;
-        let (Some(p), Some(n), Some(c)) =
-            (field(r, "cot_pos"), field(r, "cot_neg"), field(r, "cot"))
-        else {
+        let (Some(p), Some(n), Some(c)) = (
+            finite(r.metrics.cot_pos),
+            finite(r.metrics.cot_neg),
+            finite(r.metrics.cot),
+        ) else {
             continue;
         };
         let key = (e.condition.clone(), (e.row.speed * 1000.0).round() as i64);
@@ -279,7 +277,7 @@ pub fn tilt_sweep_data(
     tilts: &BTreeMap<String, f64>,
     episodes: &[StudyEpisode],
 ) -> Vec<TiltPoint> {
-    let groups = by_seed(episodes, FIXED_SPEED);
+    let groups = by_seed(episodes, Selection::FixedSpeed);
     let mut out = Vec::new();
     for (id, label) in labels {
         let (mut wp, mut w, mut surv) = (Vec::new(), Vec::new(), Vec::new());
@@ -289,10 +287,13 @@ pub fn tilt_sweep_data(
             }
             let a: Vec<f64> = recs
                 .iter()
-                .filter_map(|r| field(r, "work_pos_per_m"))
+                .filter_map(|r| finite(r.metrics.work_pos_per_m))
                 .collect();
-            let b: Vec<f64> = recs.iter().filter_map(|r| field(r, "work_per_m")).collect();
-            let alive: Vec<f64> = recs.iter().map(|r| survived(r)).collect();
+            let b: Vec<f64> = recs
+                .iter()
+                .filter_map(|r| finite(r.metrics.work_per_m))
+                .collect();
+            let alive: Vec<f64> = recs.iter().map(|r| r.survived()).collect();
             if let (Some(a), Some(b), Some(v)) = (mean(&a), mean(&b), mean(&alive)) {
                 wp.push(a);
                 w.push(b);
@@ -333,15 +334,10 @@ pub struct PowerSeries {
 /// of the forward-phase episodes.
 pub fn pooled_phase_bins(episodes: &[StudyEpisode]) -> BTreeMap<(String, u64), PhaseBins> {
     let mut out: BTreeMap<(String, u64), PhaseBins> = BTreeMap::new();
-    for ((c, seed), recs) in by_seed(episodes, FORWARD_PHASE) {
+    for ((c, seed), recs) in by_seed(episodes, Selection::ForwardPhase) {
         let pool = out.entry((c, seed)).or_default();
         for r in recs {
-            if let Some(b) = r
-                .get("phase")
-                .and_then(|v| serde_json::from_value::<PhaseBins>(v.clone()).ok())
-            {
-                pool.merge(&b);
-            }
+            pool.merge(&r.summary.phase);
         }
     }
     out
@@ -442,23 +438,25 @@ pub fn human_reference() -> ShareRow {
     }
 }
 
-/// Fig. joint_work_share: per-episode shares of the forward-phase episodes,
-/// speed-matched in 0.1 m/s bins over 0.5–1.4 m/s (Sec. IV-D), per seed,
-/// then mean ± s.d. across seeds. Conditions without a common speed range
-/// are left out.
+/// Fig. joint_work_share: per-episode shares of the forward commands
+/// ([`Selection::forward_commands`]: "the work-share analysis draws its
+/// forward commands from the full omnidirectional distribution", Sec.
+/// IV-D), speed-matched in 0.1 m/s bins over 0.5–1.4 m/s, per seed, then
+/// mean ± s.d. across seeds. Conditions without a common speed range are
+/// left out.
 pub fn work_share_data(labels: &[(String, String)], episodes: &[StudyEpisode]) -> Vec<ShareRow> {
+    let selection = Selection::forward_commands(episodes);
     let per_group: Vec<Option<speed::SpeedMatched>> = (0..3)
         .map(|g| {
-            let eps: Vec<speed::Episode> = episodes
-                .iter()
-                .filter(|e| e.row.protocol == FORWARD_PHASE)
+            let eps: Vec<speed::Episode> = selection
+                .of(episodes)
                 .filter_map(|e| {
-                    let shares = e.row.record.get("group_work_shares")?.as_array()?;
+                    let shares = e.row.record.metrics.group_work_shares?;
                     Some(speed::Episode {
                         condition: e.condition.clone(),
                         seed: e.seed,
-                        speed: field(&e.row.record, "mean_speed")?,
-                        value: shares.get(g)?.as_f64()?,
+                        speed: finite(Some(e.row.record.summary.mean_speed))?,
+                        value: finite(Some(shares[g]))?,
                     })
                 })
                 .collect();
@@ -999,8 +997,9 @@ pub fn draw_work_share(rows: &[ShareRow]) -> Result<String, DrawError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tables::{FIXED_SPEED, FORWARD_PHASE};
     use protocol::EpisodeRow;
-    use serde_json::json;
+    use serde_json::{Value, json};
 
     fn ep(condition: &str, seed: u64, protocol: &str, speed: f64, record: Value) -> StudyEpisode {
         StudyEpisode {
@@ -1010,7 +1009,7 @@ mod tests {
                 protocol: protocol.into(),
                 speed,
                 episode: 0,
-                record,
+                record: crate::tables::typed(record),
             },
         }
     }
@@ -1176,6 +1175,7 @@ mod tests {
             factors: &BTreeMap::new(),
             full: None,
             tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
         };
         for (name, _) in FIGURES {
             let svg = render(name, &labels(), &none).unwrap().unwrap();

@@ -10,7 +10,8 @@ use std::str::FromStr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use locomotion::Study;
-use locomotion::run::RunSpec;
+use locomotion::metrics::EpisodeRecord;
+use locomotion::run::{RunSpec, UpdateLog};
 use protocol::{
     Claim, EpisodeRow, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo, Submitted,
 };
@@ -84,8 +85,8 @@ pub struct StudyEpisode {
     pub condition: String,
     /// Seed.
     pub seed: u64,
-    /// The episode.
-    pub row: EpisodeRow,
+    /// The episode, its record typed.
+    pub row: EpisodeRow<EpisodeRecord>,
 }
 
 fn now_s() -> i64 {
@@ -601,12 +602,11 @@ impl Store {
 
     /// Stores logged updates; an update already stored is skipped. Returns
     /// how many rows were new.
-    pub async fn add_curve(&self, id: i64, lease: &str, rows: &[Value]) -> Result<u64> {
+    pub async fn add_curve(&self, id: i64, lease: &str, rows: &[UpdateLog]) -> Result<u64> {
         let mut parsed = Vec::with_capacity(rows.len());
         for (i, r) in rows.iter().enumerate() {
-            let update = r
-                .get("update")
-                .and_then(Value::as_i64)
+            let update = i64::try_from(r.update)
+                .ok()
                 .filter(|u| *u >= 1)
                 .ok_or_else(|| {
                     ServerError::invalid(
@@ -614,7 +614,7 @@ impl Store {
                         "every row needs an integer `update` ≥ 1",
                     )
                 })?;
-            parsed.push((update, json_text(r)?, r.clone()));
+            parsed.push((update, json_text(r)?, r));
         }
         write_tx!(self, |tx| {
             Self::check_lease(tx, id, lease).await?;
@@ -631,15 +631,14 @@ impl Store {
                 .rows_affected();
             }
             if let Some((update, _, last)) = parsed.iter().max_by_key(|p| p.0) {
-                let f = |k: &str| last.get(k).and_then(Value::as_f64);
                 sqlx::query(
                     "UPDATE runs SET updates_done = MAX(updates_done, ?), \
                      env_steps = COALESCE(?, env_steps), elapsed_s = COALESCE(?, elapsed_s) \
                      WHERE id = ?",
                 )
                 .bind(update)
-                .bind(f("env_steps").map(|v| v as i64))
-                .bind(f("elapsed_s"))
+                .bind(i64::try_from(last.env_steps).ok())
+                .bind(last.elapsed_s)
                 .bind(id)
                 .execute(&mut **tx)
                 .await?;
@@ -649,7 +648,12 @@ impl Store {
     }
 
     /// Stores evaluation episodes; one already stored is skipped.
-    pub async fn add_episodes(&self, id: i64, lease: &str, rows: &[EpisodeRow]) -> Result<u64> {
+    pub async fn add_episodes(
+        &self,
+        id: i64,
+        lease: &str,
+        rows: &[EpisodeRow<EpisodeRecord>],
+    ) -> Result<u64> {
         for (i, r) in rows.iter().enumerate() {
             if r.protocol.is_empty() {
                 return Err(ServerError::invalid(
@@ -667,12 +671,6 @@ impl Store {
                 return Err(ServerError::invalid(
                     format!("rows[{i}].episode"),
                     "must be ≥ 0",
-                ));
-            }
-            if !r.record.is_object() {
-                return Err(ServerError::invalid(
-                    format!("rows[{i}].record"),
-                    "must be an object",
                 ));
             }
         }
@@ -891,7 +889,7 @@ impl Store {
     /// Every episode of a study's succeeded runs.
     pub async fn study_episodes(&self, study: i64) -> Result<Vec<StudyEpisode>> {
         let rows = sqlx::query(
-            "SELECT c.name AS condition, r.seed, e.protocol, e.speed, e.episode, e.data \
+            "SELECT r.id AS run, c.name AS condition, r.seed, e.protocol, e.speed, e.episode, e.data \
              FROM episodes e JOIN runs r ON r.id = e.run_id JOIN conditions c ON c.id = \
              r.condition_id WHERE r.study_id = ? AND r.status = 'succeeded' \
              ORDER BY c.position, r.seed, e.protocol, e.speed, e.episode",
@@ -901,26 +899,32 @@ impl Store {
         .await?;
         rows.iter()
             .map(|r| {
+                let row = episode_row(r)?;
+                let record = typed_record(r.try_get("run")?, &row)?;
                 Ok(StudyEpisode {
                     condition: r.try_get("condition")?,
                     seed: r.try_get::<i64, _>("seed")? as u64,
-                    row: episode_row(r)?,
+                    row: EpisodeRow {
+                        protocol: row.protocol,
+                        speed: row.speed,
+                        episode: row.episode,
+                        record,
+                    },
                 })
             })
             .collect()
     }
 
     /// The step statistics of every succeeded run of a study, per run in
-    /// update order: (condition, seed, updates_total, curve). Only the two
-    /// fields are read out of each stored row (SQLite's JSON functions).
+    /// update order: (condition, seed, updates_total, curve), read from each
+    /// stored row as a typed `UpdateLog`.
     pub async fn study_step_curves(
         &self,
         study: i64,
     ) -> Result<Vec<(String, u64, u64, analysis::emergence::Curve)>> {
         let rows = sqlx::query(
             "SELECT r.id, c.name AS condition, r.seed, r.updates_total, u.\"update\", \
-             json_extract(u.data, '$.step_events') AS steps, \
-             json_extract(u.data, '$.fraction_five_steps') AS frac \
+             u.data \
              FROM curves u JOIN runs r ON r.id = u.run_id JOIN conditions c ON c.id = \
              r.condition_id WHERE r.study_id = ? AND r.status = 'succeeded' \
              ORDER BY c.position, r.seed, u.\"update\"",
@@ -942,9 +946,18 @@ impl Store {
             }
             if let Some(last) = out.last_mut() {
                 let c = &mut last.4;
-                c.updates.push(r.try_get::<i64, _>("update")? as u64);
-                c.step_events.push(r.try_get("steps")?);
-                c.fraction_five_steps.push(r.try_get("frac")?);
+                let update = r.try_get::<i64, _>("update")?;
+                let data: String = r.try_get("data")?;
+                let log: UpdateLog = serde_path_to_error::deserialize(
+                    &mut serde_json::Deserializer::from_str(&data),
+                )
+                .map_err(|e| ServerError::Stored {
+                    what: format!("curve row of run {id}, update {update}"),
+                    problem: format!("{}: {}", e.path(), e.inner()),
+                })?;
+                c.updates.push(update as u64);
+                c.step_events.push(log.rollout.step_events);
+                c.fraction_five_steps.push(log.rollout.fraction_five_steps);
             }
         }
         Ok(out
@@ -952,6 +965,19 @@ impl Store {
             .map(|(_, c, s, u, k)| (c, s, u, k))
             .collect())
     }
+}
+
+/// A stored episode's record as the current [`EpisodeRecord`]: fields added
+/// since it was stored read as their defaults; one it lacks or holds with
+/// the wrong type is named in the error.
+fn typed_record(run: i64, row: &EpisodeRow) -> Result<EpisodeRecord> {
+    EpisodeRecord::from_json(&row.record).map_err(|problem| ServerError::Stored {
+        what: format!(
+            "episode record of run {run} ({} {} #{})",
+            row.protocol, row.speed, row.episode
+        ),
+        problem,
+    })
 }
 
 fn episode_row(r: &SqliteRow) -> Result<EpisodeRow> {

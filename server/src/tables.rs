@@ -6,23 +6,125 @@
 
 use std::collections::BTreeMap;
 
+use crate::figures;
+use crate::store::StudyEpisode;
 use analysis::bootstrap;
 use analysis::describe::{mean_sd, percent_change};
 use analysis::emergence::{self, CRITERIA, Curve};
 use analysis::report::{Cell, Column, RowStyle, SdLayout, Table};
 use analysis::speed;
 use analysis::ttest::{self, Alternative};
-use serde_json::Value;
-
-use crate::figures;
-use crate::store::StudyEpisode;
 use locomotion::command;
+use locomotion::metrics::{EpisodeRecord, STUCK_FRACTION};
+use locomotion::spec::AmpReward;
 use locomotion::stride::PhaseMetrics;
 
 /// The fixed-speed evaluation protocol's name in episode rows.
 pub const FIXED_SPEED: &str = "fixed_speed";
 /// The forward-only phase protocol (Sec. IV-D), as the worker names it.
 pub const FORWARD_PHASE: &str = "forward_phase";
+
+/// Which stored episodes a table reads (Sec. IV-D); every table's caption
+/// names its selection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Selection {
+    /// The fixed commanded forward speeds.
+    FixedSpeed,
+    /// The forward-only protocol, v_x* ~ U(0.4, 1.6) m/s, v_y* = ω* = 0:
+    /// the phase-resolved analysis (Table appjoint2, Fig. joint_power_phase).
+    ForwardPhase,
+    /// Every episode of the omnidirectional random-command protocol.
+    OmniRandom,
+    /// The forward-class episodes of the omnidirectional random-command
+    /// protocol (App. F bins): Table omni, Table factorial, the work shares
+    /// and `sim2real`'s forward column ("the work-share analysis draws its
+    /// forward commands from the full omnidirectional distribution").
+    OmniForward,
+}
+
+impl Selection {
+    /// Whether episode `e` belongs to the selection.
+    pub fn admits(self, e: &StudyEpisode) -> bool {
+        match self {
+            Selection::FixedSpeed => e.row.protocol == FIXED_SPEED,
+            Selection::ForwardPhase => e.row.protocol == FORWARD_PHASE,
+            Selection::OmniRandom => e.row.protocol == OMNI_RANDOM,
+            Selection::OmniForward => e.row.protocol == OMNI_RANDOM && e.row.record.forward_class(),
+        }
+    }
+
+    /// The selected episodes.
+    pub fn of(self, episodes: &[StudyEpisode]) -> impl Iterator<Item = &StudyEpisode> {
+        episodes.iter().filter(move |e| self.admits(e))
+    }
+
+    /// The forward commands of the omnidirectional tables: the
+    /// omnidirectional protocol's forward class, or, in a study without
+    /// omnidirectional episodes (the forward study), the forward-only
+    /// protocol, whose commands are all forward.
+    pub fn forward_commands(episodes: &[StudyEpisode]) -> Selection {
+        if episodes.iter().any(|e| e.row.protocol == OMNI_RANDOM) {
+            Selection::OmniForward
+        } else {
+            Selection::ForwardPhase
+        }
+    }
+
+    /// What a caption says about the selection.
+    pub fn describe(self) -> String {
+        match self {
+            Selection::FixedSpeed => "episodes at fixed commanded forward speeds".into(),
+            Selection::ForwardPhase => {
+                "forward-only protocol episodes (v_x* ~ U(0.4, 1.6) m/s, v_y* = ω* = 0)".into()
+            }
+            Selection::OmniRandom => "omnidirectional random-command episodes".into(),
+            Selection::OmniForward => format!(
+                "forward-class episodes of the omnidirectional random-command protocol \
+                 (|v*| ≥ {} m/s within {}° of +x, |ω*| < {} rad/s)",
+                command::MOVING_SPEED,
+                command::SAGITTAL_SECTOR_DEG,
+                command::TURN_RATE
+            ),
+        }
+    }
+}
+
+/// The stuck rule as captions state it ([`EpisodeSummary::stuck`]).
+///
+/// [`EpisodeSummary::stuck`]: locomotion::EpisodeSummary::stuck
+pub fn stuck_rule() -> String {
+    format!(
+        "stuck = a moving command (|v*| ≥ {} m/s) under which the base travelled under {} m \
+         or progressed along the commanded direction by under {} of the commanded distance",
+        command::MOVING_SPEED,
+        locomotion::metrics::MIN_COT_DISTANCE,
+        STUCK_FRACTION
+    )
+}
+
+/// What a caption says about the AMP conditions' reward mix (Sec. III-E),
+/// empty for a study without AMP.
+fn amp_note(amp_rewards: &BTreeMap<String, AmpReward>) -> String {
+    let mut kinds: Vec<AmpReward> = amp_rewards.values().copied().collect();
+    kinds.sort_by_key(|k| k.name());
+    kinds.dedup();
+    let mix = |k: AmpReward| match k {
+        AmpReward::Dt => "r = 0.9 r^task + 0.1 r^AMP Δt (amp_reward = dt)",
+        AmpReward::Literal => "r = 0.9 r^task + 0.1 r^AMP (amp_reward = literal)",
+    };
+    match kinds.as_slice() {
+        [] => String::new(),
+        [k] => format!(" AMP conditions train on {}.", mix(*k)),
+        _ => format!(
+            " AMP conditions differ in their reward mix: {}.",
+            amp_rewards
+                .iter()
+                .map(|(c, k)| format!("{c}: {}", mix(*k)))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+    }
+}
 
 /// Bin width of speed-matched comparisons [m/s].
 pub const SPEED_BIN: f64 = 0.1;
@@ -46,6 +148,8 @@ pub struct Inputs<'a> {
     /// conditions that differ in the tilted-gravity field alone (Sec. V-C:
     /// Slope + VB against Flat + VB, Slope + VB + PW against Flat + VB + PW).
     pub tilt_pairs: &'a [(String, String)],
+    /// How each AMP condition scales r^AMP (`amp_reward`); empty without AMP.
+    pub amp_rewards: &'a BTreeMap<String, AmpReward>,
 }
 
 /// The paper's names of tables this module builds under another name
@@ -128,8 +232,10 @@ pub const TABLES: [(&str, &str); 18] = [
     ),
     (
         "work_share",
-        "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups of \
-         the forward-phase episodes, speed-matched over 0.5–1.4 m/s (Fig. joint_work_share)",
+        "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups \
+         under forward commands (the forward class of the omnidirectional random commands; the \
+         forward-only protocol in a forward study), speed-matched over 0.5–1.4 m/s (Fig. \
+         joint_work_share)",
     ),
     (
         "omni_direction",
@@ -139,14 +245,16 @@ pub const TABLES: [(&str, &str); 18] = [
     ),
     (
         "omni_forward",
-        "Forward-command evaluation (Table omni) of the forward-phase episodes: CoT \
+        "Forward-command evaluation (Table omni) of the forward-class episodes of the \
+         omnidirectional random commands (the forward-only protocol in a forward study): CoT \
          speed-matched over 0.5–1.4 m/s, tracking error, stuck rate (mean ± s.d. across seeds)",
     ),
     (
         "factorial",
         "2 × 2 decomposition of the CoT effect (Table factorial): curriculum alone, motion \
          prior alone, both, the additive prediction and the interaction with its one-sample \
-         t-test, raw and speed-matched, in % of the baseline cell per seed",
+         t-test, raw and speed-matched, in % of the baseline cell per seed, over the forward \
+         commands of Table omni",
     ),
     (
         "permanent_tilt",
@@ -207,23 +315,26 @@ fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
-/// 1 for an episode that lasted its whole length, 0 for one that fell (or
-/// a record without the flag).
-pub(crate) fn survived(r: &Value) -> f64 {
-    match r.get("terminated").and_then(Value::as_bool) {
-        Some(false) => 1.0,
-        _ => 0.0,
+/// A record from a JSON object of the fields a test cares about, the
+/// others at their defaults (tests of tables and figures).
+#[cfg(test)]
+pub(crate) fn typed(fields: serde_json::Value) -> EpisodeRecord {
+    let mut v = serde_json::to_value(EpisodeRecord::default()).expect("a record serialises");
+    if let (Some(base), serde_json::Value::Object(over)) = (v.as_object_mut(), fields) {
+        base.extend(over);
     }
+    serde_json::from_value(v).expect("a test record reads as EpisodeRecord")
 }
 
-fn field(r: &Value, k: &str) -> Option<f64> {
-    r.get(k).and_then(Value::as_f64).filter(|v| v.is_finite())
+/// A finite value of an optional metric.
+pub(crate) fn finite(v: Option<f64>) -> Option<f64> {
+    v.filter(|x| x.is_finite())
 }
 
 /// Groups the fixed-speed episodes: (condition, speed in mm/s) → per-seed means.
 fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
-    let mut by_seed: BTreeMap<(String, i64, u64), Vec<&Value>> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == FIXED_SPEED) {
+    let mut by_seed: BTreeMap<(String, i64, u64), Vec<&EpisodeRecord>> = BTreeMap::new();
+    for e in Selection::FixedSpeed.of(episodes) {
         let speed_mm = (e.row.speed * 1000.0).round() as i64;
         by_seed
             .entry((e.condition.clone(), speed_mm, e.seed))
@@ -233,18 +344,22 @@ fn group(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), SeedMeans> {
     let mut out: BTreeMap<(String, i64), SeedMeans> = BTreeMap::new();
     for ((cond, speed, seed), recs) in by_seed {
         let g = out.entry((cond, speed)).or_default();
-        let all = |k: &str| -> Vec<f64> { recs.iter().filter_map(|r| field(r, k)).collect() };
-        let alive: Vec<f64> = recs.iter().map(|r| survived(r)).collect();
+        let all = |k: fn(&EpisodeRecord) -> Option<f64>| -> Vec<f64> {
+            recs.iter().filter_map(|r| finite(k(r))).collect()
+        };
+        let alive: Vec<f64> = recs.iter().map(|r| r.survived()).collect();
         g.survival.extend(mean(&alive));
-        g.tracking.extend(mean(&all("tracking_error")));
-        g.speed.extend(mean(&all("mean_speed")));
-        if let Some(c) = mean(&all("cot")) {
+        g.tracking
+            .extend(mean(&all(|r| Some(r.metrics.tracking_error))));
+        g.speed.extend(mean(&all(|r| Some(r.summary.mean_speed))));
+        if let Some(c) = mean(&all(|r| r.metrics.cot)) {
             g.cot.insert(seed, c);
         }
-        g.cot_pos.extend(mean(&all("cot_pos")));
-        g.cot_neg.extend(mean(&all("cot_neg")));
-        g.symmetry.extend(mean(&all("gait_symmetry")));
-        g.positive_ratio.extend(mean(&all("positive_work_ratio")));
+        g.cot_pos.extend(mean(&all(|r| r.metrics.cot_pos)));
+        g.cot_neg.extend(mean(&all(|r| r.metrics.cot_neg)));
+        g.symmetry.extend(mean(&all(|r| r.metrics.gait_symmetry)));
+        g.positive_ratio
+            .extend(mean(&all(|r| r.metrics.positive_work_ratio)));
     }
     out
 }
@@ -256,8 +371,8 @@ pub const EPISODE_RESAMPLES: usize = 9999;
 /// episode) → CoT; episodes under 0.5 m have none.
 fn episode_cot(episodes: &[StudyEpisode]) -> BTreeMap<(String, i64), BTreeMap<(u64, i64), f64>> {
     let mut out: BTreeMap<(String, i64), BTreeMap<(u64, i64), f64>> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == FIXED_SPEED) {
-        if let Some(cot) = field(&e.row.record, "cot") {
+    for e in Selection::FixedSpeed.of(episodes) {
+        if let Some(cot) = finite(e.row.record.metrics.cot) {
             let speed_mm = (e.row.speed * 1000.0).round() as i64;
             out.entry((e.condition.clone(), speed_mm))
                 .or_default()
@@ -302,6 +417,17 @@ fn ms(xs: &[f64]) -> Cell {
 
 /// Builds table `name`, or None for an unknown name.
 pub fn build(
+    name: &str,
+    study: &str,
+    labels: &[(String, String)],
+    inputs: &Inputs,
+) -> Option<Table> {
+    let mut table = build_table(name, study, labels, inputs)?;
+    table.caption.push_str(&amp_note(inputs.amp_rewards));
+    Some(table)
+}
+
+fn build_table(
     name: &str,
     study: &str,
     labels: &[(String, String)],
@@ -374,16 +500,23 @@ pub fn build(
                 Column::new("bins", "Bins", 0),
                 Column::mean_sd("cot", "CoT (speed-matched)", 3).lower_is_better(),
             ];
-            let eps: Vec<speed::Episode> = inputs
-                .episodes
-                .iter()
-                .filter(|e| e.row.protocol == FIXED_SPEED)
+            // Realised speeds of the fixed-speed episodes cluster per seed
+            // near each command, so few bins hold every seed of every
+            // condition; the forward-only protocol spreads its commands over
+            // 0.4–1.6 m/s and is binned instead wherever the study has it.
+            let selection = if Selection::ForwardPhase.of(inputs.episodes).next().is_some() {
+                Selection::ForwardPhase
+            } else {
+                Selection::FixedSpeed
+            };
+            let eps: Vec<speed::Episode> = selection
+                .of(inputs.episodes)
                 .filter_map(|e| {
                     Some(speed::Episode {
                         condition: e.condition.clone(),
                         seed: e.seed,
-                        speed: field(&e.row.record, "mean_speed")?,
-                        value: field(&e.row.record, "cot")?,
+                        speed: finite(Some(e.row.record.summary.mean_speed))?,
+                        value: finite(e.row.record.metrics.cot)?,
                     })
                 })
                 .collect();
@@ -410,9 +543,10 @@ pub fn build(
             Some(Table {
                 name: format!("{study}_speed_matched"),
                 caption: format!(
-                    "{study}: speed-matched CoT ({SPEED_BIN} m/s bins over the realised-speed \
-                     range common to all conditions; bins populated by every condition and \
-                     seed){note}"
+                    "{study}: speed-matched CoT of the {} ({SPEED_BIN} m/s bins by realised \
+                     speed d/(TΔt) over the range common to all conditions; bins populated by \
+                     every condition and seed){note}",
+                    selection.describe()
                 ),
                 columns,
                 rows,
@@ -740,20 +874,16 @@ fn permanent_tilt(
     }
 }
 
-/// Each (condition, seed)'s mean of record field `key` over its episodes
-/// of `protocol` that have it (a boolean counts as 0 or 1).
+/// Each (condition, seed)'s mean of `value` over its episodes of
+/// `selection` that have one.
 fn per_seed_mean(
     episodes: &[StudyEpisode],
-    protocol: &str,
-    key: &str,
+    selection: Selection,
+    value: fn(&EpisodeRecord) -> Option<f64>,
 ) -> BTreeMap<(String, u64), f64> {
     let mut per: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == protocol) {
-        let v = e.row.record.get(key).and_then(|v| match v {
-            Value::Bool(b) => Some(if *b { 1.0 } else { 0.0 }),
-            v => v.as_f64().filter(|x| x.is_finite()),
-        });
-        if let Some(v) = v {
+    for e in selection.of(episodes) {
+        if let Some(v) = finite(value(&e.row.record)) {
             per.entry((e.condition.clone(), e.seed))
                 .or_default()
                 .push(v);
@@ -779,10 +909,13 @@ fn seed_values(m: &BTreeMap<(String, u64), f64>, id: &str) -> Vec<f64> {
 /// Δ = 100 (Baseline − Ours) / Baseline of the across-seed means, positive
 /// where the curriculum lowers the value, as the paper prints it.
 fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table {
+    let forward = Selection::forward_commands(inputs.episodes);
     let metrics = [
-        per_seed_mean(inputs.episodes, OMNI_RANDOM, "cot"),
-        per_seed_mean(inputs.episodes, FORWARD_PHASE, "cot"),
-        per_seed_mean(inputs.episodes, OMNI_RANDOM, "tracking_error"),
+        per_seed_mean(inputs.episodes, Selection::OmniRandom, |r| r.metrics.cot),
+        per_seed_mean(inputs.episodes, forward, |r| r.metrics.cot),
+        per_seed_mean(inputs.episodes, Selection::OmniRandom, |r| {
+            Some(r.metrics.tracking_error)
+        }),
     ];
     let cell_of = |f: (bool, bool)| {
         labels
@@ -818,8 +951,10 @@ fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table 
         name: format!("{study}_sim2real"),
         caption: format!(
             "{study}: deployment-condition CoT in simulation (mean ± s.d. across seeds; random \
-             commands, forward commands v_x* ~ U(0.4, 1.6) m/s; Δ: reduction of Ours against \
-             Baseline in %)"
+             commands: the {}; forward commands: the {}; tracking error of the random \
+             commands; Δ: reduction of Ours against Baseline in %)",
+            Selection::OmniRandom.describe(),
+            forward.describe()
         ),
         columns: vec![
             Column::new("condition", "Method", 0),
@@ -840,9 +975,13 @@ fn sim2real(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table 
 /// at least 0.5 m), tracking error and stuck fraction (moving commands),
 /// then mean ± s.d. across seeds.
 fn apparch(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
-    let cot = per_seed_mean(episodes, OMNI_RANDOM, "cot");
-    let tracking = per_seed_mean(episodes, OMNI_RANDOM, "tracking_error");
-    let stuck = per_seed_mean(episodes, OMNI_RANDOM, "stuck");
+    let cot = per_seed_mean(episodes, Selection::OmniRandom, |r| r.metrics.cot);
+    let tracking = per_seed_mean(episodes, Selection::OmniRandom, |r| {
+        Some(r.metrics.tracking_error)
+    });
+    let stuck = per_seed_mean(episodes, Selection::OmniRandom, |r| {
+        r.metrics.stuck.map(|s| if s { 1.0 } else { 0.0 })
+    });
     let rows = labels
         .iter()
         .map(|(id, label)| {
@@ -858,8 +997,9 @@ fn apparch(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) 
     Table {
         name: format!("{study}_apparch"),
         caption: format!(
-            "{study}: policy architecture (omnidirectional random commands; mean ± s.d. across \
-             seeds; stuck = a moving command realised at under half its speed)"
+            "{study}: policy architecture (the {}; mean ± s.d. across seeds; {})",
+            Selection::OmniRandom.describe(),
+            stuck_rule()
         ),
         columns: vec![
             Column::new("condition", "Condition", 0),
@@ -889,10 +1029,9 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
     let all = "all_moving";
     // (bin, condition) → seed → CoT values.
     let mut cells: BTreeMap<(String, String), BTreeMap<u64, Vec<f64>>> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == OMNI_RANDOM) {
+    for e in Selection::OmniRandom.of(episodes) {
         let r = &e.row.record;
-        let (Some(bin), Some(cot)) = (r.get("direction").and_then(Value::as_str), field(r, "cot"))
-        else {
+        let (Some(bin), Some(cot)) = (r.metrics.direction.as_deref(), finite(r.metrics.cot)) else {
             continue;
         };
         for b in [bin, all] {
@@ -969,7 +1108,8 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
     Table {
         name: format!("{study}_omni_direction"),
         caption: format!(
-            "{study}: CoT by commanded direction of the random-command episodes (mean ± s.d. \
+            "{study}: CoT by commanded direction of the omnidirectional random-command episodes \
+             (distance d = the path travelled; mean ± s.d. \
              across the seeds with episodes in the bin; n = mean episodes per seed in the bin; \
              spin and stand commands, |v*| < {} m/s, excluded; walk_turn: |ω*| ≥ {} rad/s; \
              forward and backward within {}° of the x axis); reduction against the first \
@@ -984,18 +1124,19 @@ fn omni_direction(study: &str, labels: &[(String, String)], episodes: &[StudyEpi
     }
 }
 
-/// Per (condition, seed) the CoT of the forward-phase episodes: the raw mean
-/// and, where the conditions share a realised-speed range within 0.5–1.4
-/// m/s, the speed-matched mean (Sec. IV-D).
+/// Per (condition, seed) the CoT of the episodes of `selection`: the raw
+/// mean and, where the conditions share a realised-speed range within
+/// 0.5–1.4 m/s, the speed-matched mean (Sec. IV-D).
 fn forward_cot(
     episodes: &[StudyEpisode],
+    selection: Selection,
 ) -> (BTreeMap<(String, u64), f64>, Option<speed::SpeedMatched>) {
     let mut raw: BTreeMap<(String, u64), Vec<f64>> = BTreeMap::new();
     let mut eps = Vec::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == FORWARD_PHASE) {
+    for e in selection.of(episodes) {
         let (Some(cot), Some(v)) = (
-            field(&e.row.record, "cot"),
-            field(&e.row.record, "mean_speed"),
+            finite(e.row.record.metrics.cot),
+            finite(Some(e.row.record.summary.mean_speed)),
         ) else {
             continue;
         };
@@ -1019,12 +1160,13 @@ fn forward_cot(
 
 /// Table omni: forward commands under the omnidirectional task.
 fn omni_forward(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
-    let (_, matched) = forward_cot(episodes);
+    let selection = Selection::forward_commands(episodes);
+    let (_, matched) = forward_cot(episodes, selection);
     let mut per: BTreeMap<(String, u64), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.row.protocol == FORWARD_PHASE) {
+    for e in selection.of(episodes) {
         let p = per.entry((e.condition.clone(), e.seed)).or_default();
-        p.0.extend(field(&e.row.record, "tracking_error"));
-        if let Some(stuck) = e.row.record.get("stuck").and_then(Value::as_bool) {
+        p.0.extend(finite(Some(e.row.record.metrics.tracking_error)));
+        if let Some(stuck) = e.row.record.metrics.stuck {
             p.1.push(if stuck { 100.0 } else { 0.0 });
         }
     }
@@ -1053,9 +1195,10 @@ fn omni_forward(study: &str, labels: &[(String, String)], episodes: &[StudyEpiso
     Table {
         name: format!("{study}_omni_forward"),
         caption: format!(
-            "{study}: forward-command evaluation (v_x* ~ U(0.4, 1.6) m/s; mean ± s.d. across \
-             seeds): CoT speed-matched over {range}; stuck = a command realised at under half \
-             its speed"
+            "{study}: forward-command evaluation (the {}; mean ± s.d. across seeds): CoT \
+             speed-matched over {range}; {}; the tracking rate is its complement",
+            selection.describe(),
+            stuck_rule()
         ),
         columns: vec![
             Column::new("condition", "Condition", 0),
@@ -1086,7 +1229,8 @@ fn factorial(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table
             note = format!(" Two conditions share the cell {f:?}; the design is not 2 × 2.");
         }
     }
-    let (raw, matched) = forward_cot(inputs.episodes);
+    let selection = Selection::forward_commands(inputs.episodes);
+    let (raw, matched) = forward_cot(inputs.episodes, selection);
     let decomp = |values: &dyn Fn(&str, u64) -> Option<f64>| {
         let ids: Option<Vec<&str>> = [(false, false), (true, false), (false, true), (true, true)]
             .iter()
@@ -1162,9 +1306,10 @@ fn factorial(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Table
     Table {
         name: format!("{study}_factorial"),
         caption: format!(
-            "{study}: 2 × 2 decomposition of the CoT effect of the forward-phase episodes \
-             against the baseline cell (no curriculum, no AMP), per seed in % (mean ± s.d.); \
-             speed-matched over 0.5–1.4 m/s.{}{}{note}",
+            "{study}: 2 × 2 decomposition of the CoT effect of the {} against the baseline \
+             cell (no curriculum, no AMP), per seed in % (mean ± s.d.); speed-matched over \
+             0.5–1.4 m/s.{}{}{note}",
+            selection.describe(),
             test(&raw_f, "Raw"),
             test(&matched_f, "Speed-matched")
         ),
@@ -1180,7 +1325,7 @@ fn push_recovery(study: &str, labels: &[(String, String)], episodes: &[StudyEpis
     for e in episodes.iter().filter(|e| e.row.protocol == PUSH_RECOVERY) {
         per.entry((e.condition.clone(), e.seed))
             .or_default()
-            .push(survived(&e.row.record));
+            .push(e.row.record.survived());
     }
     let rows = labels
         .iter()
@@ -1342,6 +1487,7 @@ fn work_share(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode
         Column::mean_sd("knee_pct", "Knee [\\%]", 1),
         Column::mean_sd("hip_pitch_pct", "Hip pitch [\\%]", 1),
     ];
+    let selection = Selection::forward_commands(episodes);
     let rows = figures::work_share_data(labels, episodes)
         .into_iter()
         .map(|r| {
@@ -1354,9 +1500,10 @@ fn work_share(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode
         name: format!("{study}_work_share"),
         caption: format!(
             "{study}: shares of positive work within the sagittal ankle-pitch, knee and hip-pitch \
-             groups (left + right) of the forward-phase episodes, speed-matched in 0.1 m/s bins \
-             over 0.5–1.4 m/s per seed (mean ± s.d. across seeds); the human row gives the \
-             normalised midpoints of the walking ranges of Farris and Sawicki (2012)"
+             groups (left + right) of the {}, speed-matched in 0.1 m/s bins over 0.5–1.4 m/s \
+             per seed (mean ± s.d. across seeds); the human row gives the normalised midpoints \
+             of the walking ranges of Farris and Sawicki (2012)",
+            selection.describe()
         ),
         columns,
         rows,
@@ -1549,11 +1696,11 @@ mod tests {
                 protocol: FIXED_SPEED.into(),
                 speed,
                 episode: i,
-                record: json!({
+                record: typed(json!({
                     "terminated": fell, "tracking_error": 0.1, "mean_speed": speed,
                     "cot": cot, "cot_pos": cot * 0.6, "cot_neg": cot * 0.4,
                     "gait_symmetry": 0.9, "positive_work_ratio": 0.6,
-                }),
+                })),
             },
         }
     }
@@ -1585,6 +1732,7 @@ mod tests {
                 factors: &BTreeMap::new(),
                 full: None,
                 tilt_pairs: &[],
+                amp_rewards: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -1625,6 +1773,7 @@ mod tests {
                 factors: &BTreeMap::new(),
                 full: None,
                 tilt_pairs: &[],
+                amp_rewards: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -1650,6 +1799,7 @@ mod tests {
                     factors: &BTreeMap::new(),
                     full: None,
                     tilt_pairs: &[],
+                    amp_rewards: &BTreeMap::new(),
                 }
             )
             .is_none()
@@ -1661,6 +1811,7 @@ mod tests {
             std::sync::LazyLock::new(BTreeMap::new);
         static NO_FACTORS: std::sync::LazyLock<BTreeMap<String, (bool, bool)>> =
             std::sync::LazyLock::new(BTreeMap::new);
+        static NO_AMP: BTreeMap<String, AmpReward> = BTreeMap::new();
         Inputs {
             episodes: eps,
             curves: &[],
@@ -1668,6 +1819,7 @@ mod tests {
             factors: &NO_FACTORS,
             full,
             tilt_pairs: &[],
+            amp_rewards: &NO_AMP,
         }
     }
 
@@ -1803,8 +1955,8 @@ mod tests {
         for seed in [1, 2] {
             eps.push(ep("no-tilt", seed, 1.0, 0, 0.44, false));
             let mut e = ep("perm", seed, 1.0, 0, 0.44 * 1.031, false);
-            e.row.record["tracking_error"] = json!(0.18);
-            e.row.record["gait_symmetry"] = json!(0.81);
+            e.row.record.metrics.tracking_error = 0.18;
+            e.row.record.metrics.gait_symmetry = Some(0.81);
             eps.push(e);
         }
         let t = build("permanent_tilt", "pt", &labels, &inputs(&eps, None)).unwrap();
@@ -1843,7 +1995,7 @@ mod tests {
         ] {
             let mut e = ep(cond, seed, 0.0, i, cot, false);
             e.row.protocol = OMNI_RANDOM.into();
-            e.row.record["stuck"] = json!(stuck);
+            e.row.record.metrics.stuck = Some(stuck);
             eps.push(e);
         }
         // Fixed-speed episodes are not part of it.
@@ -1920,6 +2072,7 @@ mod tests {
                 factors: &factors,
                 full: None,
                 tilt_pairs: &[],
+                amp_rewards: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -1987,6 +2140,7 @@ mod tests {
             factors: &BTreeMap::new(),
             full: None,
             tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -2013,6 +2167,7 @@ mod tests {
             &labels(),
             &Inputs {
                 tilt_pairs: &pairs,
+                amp_rewards: &BTreeMap::new(),
                 ..inputs
             },
         )
@@ -2042,7 +2197,7 @@ mod tests {
             .enumerate()
             {
                 let mut e = ep(cond, seed, 1.0, i as i64, cot, false);
-                e.row.record["mean_speed"] = v.into();
+                e.row.record.summary.mean_speed = v;
                 eps.push(e);
             }
         }
@@ -2053,6 +2208,7 @@ mod tests {
             factors: &BTreeMap::new(),
             full: None,
             tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -2065,7 +2221,12 @@ mod tests {
         assert_eq!(t.rows[0][4], Cell::Count(1));
     }
 
-    fn record(condition: &str, seed: u64, protocol: &str, record: Value) -> StudyEpisode {
+    fn record(
+        condition: &str,
+        seed: u64,
+        protocol: &str,
+        record: serde_json::Value,
+    ) -> StudyEpisode {
         StudyEpisode {
             condition: condition.into(),
             seed,
@@ -2073,7 +2234,7 @@ mod tests {
                 protocol: protocol.into(),
                 speed: 1.0,
                 episode: 0,
-                record,
+                record: typed(record),
             },
         }
     }
@@ -2100,6 +2261,7 @@ mod tests {
                 factors: &BTreeMap::new(),
                 full: None,
                 tilt_pairs: &[],
+                amp_rewards: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -2154,6 +2316,7 @@ mod tests {
             factors: &BTreeMap::new(),
             full: None,
             tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
         };
         let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -2222,6 +2385,7 @@ mod tests {
                 factors: &BTreeMap::new(),
                 full: None,
                 tilt_pairs: &[],
+                amp_rewards: &BTreeMap::new(),
             },
         )
         .unwrap();
@@ -2301,6 +2465,7 @@ mod tests {
             factors: &factors,
             full: None,
             tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
         };
         let t = build("factorial", "omni", &labels, &inputs).unwrap();
         let expect = [-4.0, -10.0, -17.0, -14.0, -3.0];
@@ -2319,5 +2484,128 @@ mod tests {
             panic!()
         };
         assert_eq!((stuck.mean, stuck.sd), (0.0, 0.0));
+    }
+
+    /// Table omni, Table factorial, the work shares and sim2real's forward
+    /// column read the forward-class episodes of the omnidirectional
+    /// protocol (Sec. IV-D); the forward-only protocol's episodes and the
+    /// other classes, here each with the opposite effect, would give other
+    /// numbers.
+    #[test]
+    fn omni_tables_read_the_forward_class_of_the_random_commands() {
+        let labels: Vec<(String, String)> = [
+            ("base", "Baseline"),
+            ("ours", "Ours"),
+            ("base-amp", "Baseline + AMP"),
+            ("ours-amp", "Ours + AMP"),
+        ]
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+        let factors = BTreeMap::from([
+            ("base".to_string(), (false, false)),
+            ("ours".to_string(), (true, false)),
+            ("base-amp".to_string(), (false, true)),
+            ("ours-amp".to_string(), (true, true)),
+        ]);
+        let mut eps = Vec::new();
+        for (seed, base) in [(1, 0.60), (2, 0.55), (3, 0.65)] {
+            for (c, f, shares) in [
+                ("base", 1.0, [10.0, 30.0, 60.0]),
+                ("ours", 0.96, [10.0, 30.0, 60.0]),
+                ("base-amp", 0.90, [20.0, 20.0, 60.0]),
+                ("ours-amp", 0.83, [20.0, 20.0, 60.0]),
+            ] {
+                for v in [0.8, 1.2] {
+                    let forward = json!({"cot": base * f, "mean_speed": v, "direction": "forward",
+                        "stuck": c == "base-amp", "group_work_shares": shares});
+                    eps.push(record(c, seed, OMNI_RANDOM, forward));
+                    let lateral = json!({"cot": base / f, "mean_speed": v, "direction": "lateral",
+                        "stuck": false, "group_work_shares": [50.0, 25.0, 25.0]});
+                    eps.push(record(c, seed, OMNI_RANDOM, lateral));
+                    let phase = json!({"cot": base * (2.0 - f), "mean_speed": v, "stuck": false,
+                        "group_work_shares": [40.0, 40.0, 20.0]});
+                    eps.push(record(c, seed, FORWARD_PHASE, phase));
+                }
+            }
+        }
+        let amp = BTreeMap::from([
+            ("base-amp".to_string(), AmpReward::Dt),
+            ("ours-amp".to_string(), AmpReward::Dt),
+        ]);
+        let inputs = Inputs {
+            episodes: &eps,
+            curves: &[],
+            tilts: &BTreeMap::new(),
+            factors: &factors,
+            full: None,
+            tilt_pairs: &[],
+            amp_rewards: &amp,
+        };
+        let t = build("factorial", "omni", &labels, &inputs).unwrap();
+        for (row, want) in t.rows.iter().zip([-4.0, -10.0, -17.0, -14.0, -3.0]) {
+            for col in [1, 2] {
+                let Cell::MeanSd(m) = row[col] else {
+                    panic!("{row:?}")
+                };
+                assert!((m.mean - want).abs() < 1e-9, "{row:?}");
+            }
+        }
+        assert!(
+            t.caption.contains("forward-class episodes"),
+            "{}",
+            t.caption
+        );
+        assert!(t.caption.contains("amp_reward = dt"), "{}", t.caption);
+        let o = build("omni_forward", "omni", &labels, &inputs).unwrap();
+        let cot = |r: usize| match o.rows[r][1] {
+            Cell::MeanSd(m) => m.mean,
+            ref other => panic!("{other:?}"),
+        };
+        assert!((cot(1) / cot(0) - 0.96).abs() < 1e-9, "{:?}", o.rows);
+        let Cell::MeanSd(stuck) = o.rows[2][3] else {
+            panic!()
+        };
+        assert_eq!(
+            stuck.mean, 100.0,
+            "only Baseline + AMP's forward episodes are stuck"
+        );
+        assert!(
+            o.caption.contains("forward-class episodes"),
+            "{}",
+            o.caption
+        );
+        assert!(
+            o.caption
+                .contains("progressed along the commanded direction")
+        );
+        let w = build("work_share", "omni", &labels, &inputs).unwrap();
+        let Cell::MeanSd(knee) = w.rows[2][2] else {
+            panic!("{:?}", w.rows)
+        };
+        assert!((knee.mean - 20.0).abs() < 1e-9, "{:?}", w.rows);
+        let f = Selection::forward_commands(&eps);
+        assert_eq!(f, Selection::OmniForward);
+        let sim = per_seed_mean(&eps, f, |r| r.metrics.cot);
+        assert!((sim[&("ours".to_string(), 1)] - 0.60 * 0.96).abs() < 1e-12);
+        // Without omnidirectional episodes (a forward study) the forward-only
+        // protocol stands in, and the caption says so.
+        let forward_only: Vec<StudyEpisode> = eps
+            .iter()
+            .filter(|e| e.row.protocol == FORWARD_PHASE)
+            .cloned()
+            .collect();
+        let inputs = Inputs {
+            episodes: &forward_only,
+            amp_rewards: &BTreeMap::new(),
+            ..inputs
+        };
+        let t = build("factorial", "forward", &labels, &inputs).unwrap();
+        let Cell::MeanSd(m) = t.rows[0][1] else {
+            panic!("{:?}", t.rows)
+        };
+        assert!((m.mean - 4.0).abs() < 1e-9, "{m:?}");
+        assert!(t.caption.contains("forward-only protocol"), "{}", t.caption);
+        assert!(!t.caption.contains("AMP conditions"), "{}", t.caption);
     }
 }

@@ -3,6 +3,8 @@
 
 use std::time::{Duration, Instant};
 
+use locomotion::metrics::EpisodeRecord;
+use locomotion::run::UpdateLog;
 use protocol::{
     ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, EpisodeRow, FailRequest,
     HeartbeatReply, Lease,
@@ -152,7 +154,7 @@ impl Client {
     }
 
     /// Sends logged updates.
-    pub fn curve(&self, run: i64, lease: &str, rows: Vec<serde_json::Value>) -> Result<()> {
+    pub fn curve(&self, run: i64, lease: &str, rows: Vec<UpdateLog>) -> Result<()> {
         let body = CurveBatch {
             lease: lease.into(),
             rows,
@@ -162,7 +164,12 @@ impl Client {
     }
 
     /// Sends evaluation episodes.
-    pub fn episodes(&self, run: i64, lease: &str, rows: Vec<EpisodeRow>) -> Result<()> {
+    pub fn episodes(
+        &self,
+        run: i64,
+        lease: &str,
+        rows: Vec<EpisodeRow<EpisodeRecord>>,
+    ) -> Result<()> {
         let body = EpisodeBatch {
             lease: lease.into(),
             rows,

@@ -19,17 +19,13 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use locomotion::EpisodeSummary;
+use locomotion::metrics::EpisodeRecord;
 use locomotion::run::{self, Checkpointed, Protocol, RunDir, RunSpec, UpdateLog};
 use locomotion::spec::CommandSet;
 use protocol::{Claim, EpisodeRow};
-use serde_json::Value;
 
 pub use client::Client;
 pub use error::{Result, WorkerError};
-
-/// A moving command realised at under this fraction of its speed is stuck.
-pub const STUCK_FRACTION: f64 = 0.5;
 
 /// How a worker runs.
 #[derive(Clone, Debug)]
@@ -244,10 +240,10 @@ fn train_and_evaluate(
     stop: &AtomicBool,
     signals: &Signals,
 ) -> Result<Attempt> {
-    let pending: Mutex<Vec<Value>> = Mutex::new(Vec::new());
+    let pending: Mutex<Vec<UpdateLog>> = Mutex::new(Vec::new());
     let upload_error: Mutex<Option<WorkerError>> = Mutex::new(None);
     let mut last_flush = Instant::now();
-    let flush = |pending: &Mutex<Vec<Value>>| -> Result<()> {
+    let flush = |pending: &Mutex<Vec<UpdateLog>>| -> Result<()> {
         let rows = std::mem::take(&mut *pending.lock().unwrap_or_else(|p| p.into_inner()));
         if rows.is_empty() {
             return Ok(());
@@ -263,10 +259,10 @@ fn train_and_evaluate(
         if upload_error.lock().map(|e| e.is_some()).unwrap_or(true) {
             return;
         }
-        match serde_json::to_value(line) {
-            Ok(v) => pending.lock().unwrap_or_else(|p| p.into_inner()).push(v),
-            Err(e) => tracing::warn!("run {run_id}: log line not serialisable: {e}"),
-        }
+        pending
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(line.clone());
         // The log streams about once a second, and always up to a checkpoint
         // before the checkpoint itself, so the server never holds a
         // checkpoint newer than its curve.
@@ -330,7 +326,7 @@ fn train_and_evaluate(
             return Ok(Attempt::Stopped);
         }
         let report = run::evaluate(dir, protocol, episodes, config.threads, spec.seed, None)?;
-        let rows: Vec<EpisodeRow> = report
+        let rows: Vec<EpisodeRow<EpisodeRecord>> = report
             .records
             .iter()
             .enumerate()
@@ -338,7 +334,7 @@ fn train_and_evaluate(
                 protocol: protocol.name().into(),
                 speed: protocol.speed(),
                 episode: i as i64,
-                record: episode_record(e, sagittal),
+                record: EpisodeRecord::new(e.clone(), sagittal),
             })
             .collect();
         // Half the server's body limit leaves room for the envelope and for
@@ -356,57 +352,4 @@ fn train_and_evaluate(
         );
     }
     Ok(Attempt::Finished)
-}
-
-/// An episode's record: the summary and its derived metrics (Sec. IV-D),
-/// so the server never recomputes them.
-pub fn episode_record(e: &EpisodeSummary, sagittal: bool) -> Value {
-    let mut v = serde_json::to_value(e).unwrap_or(Value::Null);
-    if let Some(obj) = v.as_object_mut() {
-        let split = e.cot_split();
-        let num = |x: Option<f64>| x.map(Value::from).unwrap_or(Value::Null);
-        obj.insert("cot".into(), num(e.cot()));
-        obj.insert("cot_pos".into(), num(split.map(|s| s.0)));
-        obj.insert("cot_neg".into(), num(split.map(|s| s.1)));
-        obj.insert("gait_symmetry".into(), num(e.gait_symmetry()));
-        obj.insert("positive_work_ratio".into(), num(e.positive_work_ratio()));
-        // Stuck (Sec. IV-D "Stuck and Tracking Rates": no progress on the
-        // command). The paper gives no threshold: a moving command (≥ 0.3
-        // m/s) realised at under half its speed is stuck; null otherwise.
-        let commanded = e.command[0].hypot(e.command[1]);
-        obj.insert(
-            "stuck".into(),
-            if commanded >= locomotion::command::MOVING_SPEED {
-                Value::from(e.mean_speed < STUCK_FRACTION * commanded)
-            } else {
-                Value::Null
-            },
-        );
-        // The commanded direction's bin (App. F), null for spin and stand.
-        obj.insert(
-            "direction".into(),
-            locomotion::command::direction_bin(e.command)
-                .map(Value::from)
-                .unwrap_or(Value::Null),
-        );
-        obj.insert(
-            "group_work_shares".into(),
-            e.group_work_shares()
-                .map(|s| Value::from(s.to_vec()))
-                .unwrap_or(Value::Null),
-        );
-        // W⁺/d and (W⁺ + W⁻)/d [J/m] (Table tilt_sweep), over the same ≥ 0.5 m as CoT.
-        let per_m = |w: f64| (e.distance >= 0.5).then(|| w / e.distance);
-        obj.insert("work_pos_per_m".into(), num(per_m(e.work_pos)));
-        obj.insert("work_per_m".into(), num(per_m(e.work_pos + e.work_neg)));
-        obj.insert(
-            "tracking_error".into(),
-            Value::from(if sagittal {
-                e.tracking_error_x
-            } else {
-                e.tracking_error_xy
-            }),
-        );
-    }
-    v
 }
