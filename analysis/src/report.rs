@@ -210,8 +210,11 @@ pub struct Table {
     pub rules: Vec<usize>,
 }
 
+/// A CSV field (RFC 4180): quoted when it holds a separator, a quote or a
+/// line break of either kind (a bare carriage return ends a record for
+/// Python's csv and pandas).
 fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
+    if s.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
         s.to_string()
@@ -251,14 +254,19 @@ const SYMBOLS: [(char, &str); 17] = [
 ];
 
 /// Text as LaTeX: special characters escaped, the symbols of [`SYMBOLS`]
-/// as math, and "vs. " with the inter-word space the paper writes after it
-/// (`vs.\ `).
-fn latex_escape(s: &str) -> String {
-    let s = s.replace("vs. ", "vs.\u{0} ");
+/// as math, control characters (a NUL, a line break) as spaces, and "vs. "
+/// with the inter-word space the paper writes after it (`vs.\ `). This is
+/// the only way user text (labels, names) reaches LaTeX: nothing in its
+/// output is a command the text asked for.
+pub fn latex_escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
+    for (i, c) in s.char_indices() {
         if let Some((_, tex)) = SYMBOLS.iter().find(|(u, _)| *u == c) {
             out.push_str(tex);
+            continue;
+        }
+        if c == ' ' && s[..i].ends_with("vs.") {
+            out.push_str("\\ ");
             continue;
         }
         match c {
@@ -269,7 +277,7 @@ fn latex_escape(s: &str) -> String {
             '~' => out.push_str("\\textasciitilde{}"),
             '^' => out.push_str("\\textasciicircum{}"),
             '\\' => out.push_str("\\textbackslash{}"),
-            '\u{0}' => out.push('\\'),
+            c if c.is_control() => out.push(' '),
             _ => out.push(c),
         }
     }
@@ -513,6 +521,88 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Strings a hostile or careless client can put in a label or a name.
+    const HOSTILE: [&str; 9] = [
+        "\\input{/etc/passwd}",
+        "a\u{0}input{/etc/passwd}",
+        "a\u{0}\\input{/etc/passwd}",
+        "x\r\ny, \"z\"",
+        "only\rcarriage",
+        "$\\immediate\\write18{ls}$",
+        "^^5cinput{x}",
+        "tab\there\u{7}bell",
+        "vs. \\def\\x{}",
+    ];
+
+    /// The control sequences `latex_escape` itself writes; a test fails on
+    /// any other, so no label can name a command of its own.
+    const OWN_COMMANDS: [&str; 16] = [
+        "textbackslash",
+        "textasciitilde",
+        "textasciicircum",
+        "pm",
+        "times",
+        "circ",
+        "theta",
+        "sigma",
+        "beta",
+        "eta",
+        "omega",
+        "pi",
+        "Delta",
+        "geq",
+        "rightarrow",
+        "in",
+    ];
+
+    #[test]
+    fn hostile_text_reaches_latex_as_text_only() {
+        for h in HOSTILE {
+            let tex = latex_escape(h);
+            let mut chars = tex.chars().peekable();
+            while let Some(c) = chars.next() {
+                assert!(!c.is_control(), "{h:?} → {tex:?}");
+                if c != '\\' {
+                    continue;
+                }
+                let mut name = String::new();
+                while let Some(&n) = chars.peek().filter(|n| n.is_ascii_alphabetic()) {
+                    name.push(n);
+                    chars.next();
+                }
+                if name.is_empty() {
+                    let next = chars.next();
+                    assert!(
+                        matches!(next, Some('&' | '%' | '$' | '#' | '_' | '{' | '}' | ' ')),
+                        "{h:?} → {tex:?}: \\{next:?}"
+                    );
+                } else {
+                    assert!(
+                        OWN_COMMANDS.contains(&name.as_str()),
+                        "{h:?} → {tex:?}: \\{name}"
+                    );
+                }
+            }
+        }
+        assert_eq!(latex_escape("Flat vs. Slope"), "Flat vs.\\ Slope");
+    }
+
+    #[test]
+    fn hostile_text_round_trips_through_csv() {
+        let mut t = table();
+        t.rows = HOSTILE
+            .iter()
+            .map(|h| vec![Cell::Text(h.to_string()), Cell::Number(1.0), Cell::Missing])
+            .collect();
+        t.columns.truncate(3);
+        let csv_text = t.to_csv();
+        let mut r = csv::ReaderBuilder::new().from_reader(csv_text.as_bytes());
+        let back: Vec<String> = r.records().map(|rec| rec.unwrap()[0].to_string()).collect();
+        assert_eq!(back, HOSTILE.map(String::from), "{csv_text}");
+        let tex = t.to_latex();
+        assert!(!tex.contains("\\input"), "{tex}");
+    }
 
     fn table() -> Table {
         Table {

@@ -29,6 +29,10 @@ use crate::task::{
     AmpLog, AmpOptions, CurriculumState, EpisodeSummary, LocomotionEnv, RolloutStats, TaskOptions,
 };
 
+/// The update a checkpoint's bytes were written after, once they read as
+/// a checkpoint (`rl::checkpoint::update_of`).
+pub use rl::checkpoint::update_of as checkpoint_update;
+
 /// Everything that defines a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunSpec {
@@ -84,6 +88,39 @@ impl RunSpec {
             seed,
             overrides: sets.to_vec(),
         })
+    }
+
+    /// The evaluation a finished run gets: each protocol with its episode
+    /// count, in the order the worker runs them (fixed speeds, the
+    /// forward-only protocol, the random commands of an omnidirectional
+    /// condition, push recovery). The server checks a run's stored episodes
+    /// against it before the run may succeed.
+    pub fn evaluation_plan(&self) -> Vec<(Protocol, usize)> {
+        let s = &self.scale;
+        let mut plan: Vec<(Protocol, usize)> = s
+            .eval_speeds
+            .iter()
+            .map(|v| (Protocol::FixedSpeed(*v), s.eval_episodes))
+            .collect();
+        if s.phase_episodes > 0 {
+            plan.push((Protocol::ForwardPhase, s.phase_episodes));
+        }
+        if self.condition.commands == CommandSet::Omni && s.omni_episodes > 0 {
+            plan.push((Protocol::OmniRandom, s.omni_episodes));
+        }
+        if s.push_episodes > 0 {
+            plan.push((Protocol::PushRecovery(PUSH_SPEED), s.push_episodes));
+        }
+        plan
+    }
+
+    /// How many episodes the evaluation plan stores per protocol name.
+    pub fn expected_episodes(&self) -> std::collections::BTreeMap<&'static str, usize> {
+        let mut out = std::collections::BTreeMap::new();
+        for (p, n) in self.evaluation_plan() {
+            *out.entry(p.name()).or_insert(0) += n;
+        }
+        out
     }
 
     /// The PPO settings of this run (tab:impl_ppo with the scale's sizes).

@@ -265,6 +265,7 @@ impl Condition {
     /// Checks ranges; `at` names the table (e.g. `experiments/forward.toml: condition.flat`).
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
         let bad = |key: &str, problem: String| spec_err(at, key, problem);
+        check_text(&self.label).map_err(|p| bad("label", p))?;
         let finite_nonneg = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
@@ -334,6 +335,38 @@ impl Condition {
     }
 }
 
+/// The largest value each size of a scale may take: far above the paper's
+/// (1,024 environments, 15,000 updates, layers of 1,024), low enough that a
+/// worker can allocate what a run asks for. A run with `envs = 10⁹` or
+/// `mlp_hidden = [10⁹]` was once stored, and killed every worker that
+/// claimed it.
+pub fn scale_limit(key: &str) -> u64 {
+    match key {
+        "envs" => 16_384,
+        "updates" | "checkpoint_every" => 10_000_000,
+        "steps_per_env" => 4_096,
+        "epochs" => 100,
+        "minibatches" => 65_536,
+        "history" => 64,
+        "lstm_hidden" => MAX_LAYER_WIDTH as u64,
+        "eval_episodes" | "phase_episodes" | "omni_episodes" | "push_episodes" => 100_000,
+        "amp_batch" => 1 << 20,
+        "amp_replay" => 1 << 24,
+        "amp_steps" => 1_000,
+        _ => u64::MAX,
+    }
+}
+
+/// Transitions per PPO update (envs × steps_per_env) a scale may ask for
+/// (the paper's: 24,576).
+pub const MAX_TRANSITIONS: u64 = 1 << 21;
+/// Hidden layers per network.
+pub const MAX_LAYERS: usize = 8;
+/// Units per hidden layer (the paper's widest: 1,024).
+pub const MAX_LAYER_WIDTH: usize = 4_096;
+/// Longest training or evaluation episode [s] (the paper's: 20).
+pub const MAX_EPISODE_SECONDS: f64 = 3_600.0;
+
 impl Scale {
     /// Checks ranges; `at` names the table.
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
@@ -372,6 +405,72 @@ impl Scale {
             if v == 0 {
                 return Err(bad(k, "must be at least 1".into()));
             }
+        }
+        for (k, v) in [
+            ("envs", self.envs as u64),
+            ("updates", self.updates),
+            ("steps_per_env", self.steps_per_env as u64),
+            ("epochs", self.epochs as u64),
+            ("minibatches", self.minibatches as u64),
+            ("history", self.history as u64),
+            ("checkpoint_every", self.checkpoint_every),
+            ("lstm_hidden", self.lstm_hidden as u64),
+            ("eval_episodes", self.eval_episodes as u64),
+            ("phase_episodes", self.phase_episodes as u64),
+            ("omni_episodes", self.omni_episodes as u64),
+            ("push_episodes", self.push_episodes as u64),
+            ("amp_batch", self.amp_batch as u64),
+            ("amp_replay", self.amp_replay as u64),
+            ("amp_steps", self.amp_steps as u64),
+        ] {
+            let max = scale_limit(k);
+            if v > max {
+                return Err(bad(k, format!("must be at most {max}, got {v}")));
+            }
+        }
+        let transitions = self.envs as u64 * self.steps_per_env as u64;
+        if transitions > MAX_TRANSITIONS {
+            return Err(bad(
+                "envs",
+                format!(
+                    "envs × steps_per_env = {transitions} transitions per update; at most \
+                     {MAX_TRANSITIONS}"
+                ),
+            ));
+        }
+        if self.minibatches as u64 > transitions {
+            return Err(bad(
+                "minibatches",
+                format!("must be at most envs × steps_per_env = {transitions}"),
+            ));
+        }
+        for (k, layers) in [
+            ("mlp_hidden", &self.mlp_hidden),
+            ("lstm_head", &self.lstm_head),
+            ("amp_hidden", &self.amp_hidden),
+        ] {
+            if layers.len() > MAX_LAYERS || layers.iter().any(|&n| n > MAX_LAYER_WIDTH) {
+                return Err(bad(
+                    k,
+                    format!(
+                        "at most {MAX_LAYERS} layers of at most {MAX_LAYER_WIDTH} units, got {layers:?}"
+                    ),
+                ));
+            }
+        }
+        for (k, v) in [
+            ("episode_seconds", self.episode_seconds),
+            ("eval_episode_seconds", self.eval_episode_seconds),
+        ] {
+            if v > MAX_EPISODE_SECONDS {
+                return Err(bad(
+                    k,
+                    format!("must be at most {MAX_EPISODE_SECONDS} s, got {v}"),
+                ));
+            }
+        }
+        if self.eval_speeds.len() > 64 {
+            return Err(bad("eval_speeds", "must list at most 64 speeds".into()));
         }
         if self.amp_hidden.is_empty() || self.amp_hidden.contains(&0) {
             return Err(bad(
@@ -502,6 +601,28 @@ fn sub_table<'a>(v: &'a toml::Value, at: &str, key: &str) -> Result<&'a toml::Ta
         .ok_or_else(|| spec_err(at, key, "must be a table"))
 }
 
+/// The longest name, title or label a study may give [characters].
+pub const MAX_TEXT_CHARS: usize = 200;
+
+/// Checks a name, title or label that tables, figures and the dashboard
+/// print: no control characters (a NUL or a carriage return in a label
+/// once broke the LaTeX and CSV exports) and at most [`MAX_TEXT_CHARS`].
+pub fn check_text(s: &str) -> Result<(), String> {
+    if let Some(c) = s.chars().find(|c| c.is_control()) {
+        return Err(format!(
+            "must not contain control characters (found U+{:04X})",
+            c as u32
+        ));
+    }
+    let n = s.chars().count();
+    if n > MAX_TEXT_CHARS {
+        return Err(format!(
+            "must be at most {MAX_TEXT_CHARS} characters, got {n}"
+        ));
+    }
+    Ok(())
+}
+
 impl Study {
     /// Parses study source text; `origin` (usually the file name) prefixes every error.
     pub fn parse(source: &str, origin: &str) -> Result<Study, LocoError> {
@@ -530,6 +651,8 @@ impl Study {
         };
         let name = string("name")?;
         let title = string("title")?;
+        check_text(&name).map_err(|p| spec_err(origin, "name", p))?;
+        check_text(&title).map_err(|p| spec_err(origin, "title", p))?;
         let seeds: Vec<u64> = match doc.get("seeds") {
             Some(v) => Vec::<u64>::deserialize(v.clone())
                 .map_err(|e| spec_err(origin, "seeds", e.to_string()))?,

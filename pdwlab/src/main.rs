@@ -149,6 +149,9 @@ enum Command {
         /// Lease length [s].
         #[arg(long, default_value_t = 60)]
         lease_seconds: u64,
+        /// The largest checkpoint upload accepted [MiB].
+        #[arg(long, default_value_t = server::DEFAULT_MAX_CHECKPOINT_BYTES / (1024 * 1024))]
+        max_checkpoint_mb: usize,
     },
     /// A pull worker: claims queued runs, trains, evaluates, reports.
     Worker {
@@ -654,7 +657,8 @@ fn main() -> Result<()> {
             data,
             bind,
             lease_seconds,
-        } => service_cmd::serve(&data, bind, lease_seconds),
+            max_checkpoint_mb,
+        } => service_cmd::serve(&data, bind, lease_seconds, max_checkpoint_mb),
         Command::Worker {
             server,
             token,

@@ -81,7 +81,12 @@ async fn shutdown_signal() {
 }
 
 /// `pdwlab serve`.
-pub fn serve(data: &Path, bind: SocketAddr, lease_seconds: u64) -> Result<()> {
+pub fn serve(
+    data: &Path,
+    bind: SocketAddr,
+    lease_seconds: u64,
+    max_checkpoint_mb: usize,
+) -> Result<()> {
     let rt = runtime()?;
     rt.block_on(async {
         let bound = server::bind(
@@ -89,6 +94,7 @@ pub fn serve(data: &Path, bind: SocketAddr, lease_seconds: u64) -> Result<()> {
                 data: data.to_path_buf(),
                 bind,
                 lease_seconds,
+                max_checkpoint_bytes: max_checkpoint_mb.saturating_mul(1024 * 1024),
             },
             shutdown_signal(),
         )
@@ -386,6 +392,7 @@ pub fn up(opts: Up) -> Result<()> {
             data: opts.data.clone(),
             bind: opts.bind,
             lease_seconds: opts.lease_seconds,
+            max_checkpoint_bytes: server::DEFAULT_MAX_CHECKPOINT_BYTES,
         },
         async {
             let _ = rx.await;

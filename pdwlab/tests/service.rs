@@ -465,6 +465,40 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
         (
             "post",
             studies.clone(),
+            sub(
+                json!({"definition": toml.replace("Flat (baseline)", "Flat\\u0000\\\\input{x}"),
+                "scale": "smoke"}),
+            ),
+            422,
+            "label: must not contain control characters",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(
+                json!({"definition": toml, "scale": "smoke", "conditions": ["flat"],
+                "seeds": (0..1001).collect::<Vec<u64>>()}),
+            ),
+            422,
+            "1001 runs; one submission may create at most 1000",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "set": ["envs=1000000000"]})),
+            422,
+            "envs: must be at most 16384",
+        ),
+        (
+            "post",
+            studies.clone(),
+            sub(json!({"definition": toml, "scale": "smoke", "set": ["mlp_hidden=[1000000000]"]})),
+            422,
+            "mlp_hidden: at most 8 layers of at most 4096 units",
+        ),
+        (
+            "post",
+            studies.clone(),
             sub(json!({"definition": toml, "scale": "smoke", "set": ["updates=0"]})),
             422,
             "updates",
@@ -700,6 +734,19 @@ fn claim(s: &Server) -> (i64, String) {
     )
 }
 
+/// (status, body) of a checkpoint upload under `lease`.
+fn call_with_lease(url: &str, token: &str, lease: &str, body: &[u8]) -> (u16, String) {
+    let mut resp = agent()
+        .put(url)
+        .header("Authorization", &format!("Bearer {token}"))
+        .header("x-pdwlab-lease", lease)
+        .header("Content-Type", "application/octet-stream")
+        .send(body)
+        .expect("the server answers");
+    let status = resp.status().as_u16();
+    (status, resp.body_mut().read_to_string().unwrap_or_default())
+}
+
 fn worker_post(s: &Server, path: &str, body: Value) -> (u16, Value) {
     let (status, text) = call(
         "post",
@@ -708,6 +755,158 @@ fn worker_post(s: &Server, path: &str, body: Value) -> (u16, Value) {
         Some(body.to_string().as_bytes()),
     );
     (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+}
+
+/// The server checks what a worker claims: a run completes only with every
+/// update logged and every episode of its evaluation stored, and a
+/// checkpoint must be one, of the update it names, within the run.
+#[test]
+fn a_workers_claims_are_checked_before_they_are_stored() {
+    let data = temp_dir("claims");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    submit(&s, &["flat"], &[1], &[]);
+    let (run, lease) = claim(&s);
+    let complete = format!("/api/worker/runs/{run}/complete");
+    let (status, e) = worker_post(&s, &complete, json!({ "lease": lease }));
+    assert_eq!(status, 409, "{e}");
+    assert!(
+        e["error"]
+            .as_str()
+            .unwrap()
+            .contains("0 of its 3 updates are logged"),
+        "{e}"
+    );
+    let curve = format!("/api/worker/runs/{run}/curve");
+    let rows = json!([update_row(1), update_row(2), update_row(3)]);
+    assert_eq!(
+        worker_post(&s, &curve, json!({ "lease": lease, "rows": rows })).0,
+        200
+    );
+    let (status, e) = worker_post(&s, &complete, json!({ "lease": lease }));
+    assert_eq!(status, 409, "{e}");
+    assert!(
+        e["error"].as_str().unwrap().contains("episodes are stored"),
+        "{e}"
+    );
+    let put = |update: &str, body: &[u8]| {
+        let (status, text) = call_with_lease(
+            &format!("{}/api/worker/runs/{run}/checkpoint?update={update}", s.url),
+            &s.token("worker"),
+            &lease,
+            body,
+        );
+        (status, text)
+    };
+    let (status, text) = put("2", b"ck");
+    assert_eq!(status, 422, "{text}");
+    assert!(text.contains("not a safetensors file"), "{text}");
+    let (status, text) = put(&i64::MAX.to_string(), b"ck");
+    assert_eq!(status, 422, "{text}");
+    assert_eq!(
+        get_json(&format!("{}/api/runs/{run}", s.url))["status"],
+        "running",
+        "nothing was completed or stored"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+/// An upload without the token is refused from its headers: the server
+/// does not read (or hold) the 256 MB it announces.
+#[test]
+fn an_unauthenticated_upload_is_refused_before_its_body_is_read() {
+    use std::io::{Read, Write};
+    let data = temp_dir("unauth");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let pid = s.child.id();
+    let hwm = || -> u64 {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .unwrap()
+    };
+    let before = hwm();
+    let addr = s.url.trim_start_matches("http://");
+    let mut conn = std::net::TcpStream::connect(addr).unwrap();
+    conn.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let len = 256usize << 20;
+    write!(
+        conn,
+        "PUT /api/worker/runs/1/checkpoint?update=1 HTTP/1.1\r\nHost: {addr}\r\n\
+         Content-Type: application/octet-stream\r\nContent-Length: {len}\r\n\r\n"
+    )
+    .unwrap();
+    // Send what the server takes (it may close the connection early).
+    let chunk = vec![0u8; 1 << 20];
+    for _ in 0..(len >> 20) {
+        if conn.write_all(&chunk).is_err() {
+            break;
+        }
+    }
+    let mut answer = String::new();
+    let _ = conn.read_to_string(&mut answer);
+    assert!(answer.starts_with("HTTP/1.1 401"), "{answer}");
+    let grown_mb = hwm().saturating_sub(before) / 1024;
+    assert!(
+        grown_mb < 64,
+        "the server's peak memory grew by {grown_mb} MB"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+/// Refusals that axum makes itself (a method the route lacks, a body over
+/// its limit, a query it cannot read) answer the documented JSON error too.
+#[test]
+fn every_refusal_is_a_json_error() {
+    let data = temp_dir("refusals");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let study = submit(&s, &["flat"], &[1], &[]);
+    let big = vec![b' '; protocol::MAX_JSON_BODY + 1];
+    // (method, URL, token, body, status)
+    type Case<'a> = (&'a str, String, Option<String>, Option<&'a [u8]>, u16);
+    let cases: Vec<Case> = vec![
+        (
+            "get",
+            format!("{}/api/worker/claim", s.url),
+            None,
+            None,
+            405,
+        ),
+        (
+            "post",
+            format!("{}/api/worker/runs/1/episodes", s.url),
+            Some(s.token("worker")),
+            Some(&big),
+            413,
+        ),
+        (
+            "get",
+            format!(
+                "{}/api/studies/{study}/tables/summary?format=csv&format=latex",
+                s.url
+            ),
+            None,
+            None,
+            400,
+        ),
+        (
+            "get",
+            format!("{}/api/runs?study=1&study=2", s.url),
+            None,
+            None,
+            400,
+        ),
+    ];
+    for (method, url, token, body, want) in cases {
+        let (status, text) = call(method, &url, token.as_deref(), body);
+        assert_eq!(status, want, "{method} {url}: {text}");
+        let e: Value = serde_json::from_str(&text)
+            .unwrap_or_else(|_| panic!("{method} {url}: not the JSON error: {text:?}"));
+        assert!(!e["error"].as_str().unwrap().is_empty(), "{text}");
+    }
+    let _ = std::fs::remove_dir_all(&data);
 }
 
 #[test]

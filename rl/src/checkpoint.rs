@@ -62,6 +62,31 @@ pub(crate) fn read_meta_and_tensors(path: &Path) -> Result<(Meta, HashMap<String
     Ok((meta, t))
 }
 
+/// The update after which a checkpoint's bytes were written, once they read
+/// as a checkpoint of this format: its safetensors header, its metadata and
+/// its blob (a server checks an upload with it before it becomes a run's
+/// resume point).
+pub fn update_of(bytes: &[u8]) -> Result<u64> {
+    let mut t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+        .map_err(|e| RlError::Checkpoint(format!("not a safetensors file: {e}")))?;
+    let meta_bytes = t
+        .remove("__meta__")
+        .ok_or_else(|| RlError::Checkpoint("missing tensor `__meta__`".into()))?
+        .to_vec1::<u8>()?;
+    let meta: Meta = serde_json::from_slice(&meta_bytes)
+        .map_err(|e| RlError::Checkpoint(format!("`__meta__`: {e}")))?;
+    if meta.format != FORMAT {
+        return Err(RlError::Checkpoint(format!(
+            "format {} is not {FORMAT}",
+            meta.format
+        )));
+    }
+    if !t.contains_key("__blob__") {
+        return Err(RlError::Checkpoint("missing tensor `__blob__`".into()));
+    }
+    Ok(meta.update)
+}
+
 impl Meta {
     /// The trainer's floating-point type.
     pub(crate) fn dtype(&self) -> DType {

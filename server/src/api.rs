@@ -33,15 +33,15 @@ pub struct AppState {
     pub tokens: Tokens,
     /// Lease length handed to workers [s].
     pub lease_seconds: u64,
+    /// The largest checkpoint upload read [bytes].
+    pub max_checkpoint_bytes: usize,
 }
 
 type Shared = State<Arc<AppState>>;
 
-/// Checkpoints can be tens of MB at paper scale (LSTM 256 with Adam moments).
-const CHECKPOINT_LIMIT: usize = 512 * 1024 * 1024;
-
 /// The whole application.
 pub fn router(state: Arc<AppState>) -> Router {
+    let checkpoint_limit = state.max_checkpoint_bytes;
     Router::new()
         .route("/api/health", get(health))
         .route("/api/openapi.json", get(openapi_doc))
@@ -68,7 +68,7 @@ pub fn router(state: Arc<AppState>) -> Router {
             "/api/worker/runs/{id}/checkpoint",
             get(get_checkpoint)
                 .put(put_checkpoint)
-                .layer(DefaultBodyLimit::max(CHECKPOINT_LIMIT)),
+                .layer(DefaultBodyLimit::max(checkpoint_limit)),
         )
         .route("/api/worker/runs/{id}/complete", post(complete))
         .route("/api/worker/runs/{id}/fail", post(fail))
@@ -76,7 +76,46 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/", get(web::index))
         .route("/web/{file}", get(web::file))
         .fallback(no_route)
+        .layer(axum::middleware::map_response(json_refusals))
         .with_state(state)
+}
+
+/// Every refusal in the documented shape (`ApiError`): axum's own
+/// rejections (a body over its limit, a method the route lacks, a query or
+/// path it cannot decode) answer plain text or nothing, and are rewritten
+/// here with their status kept.
+async fn json_refusals(resp: Response) -> Response {
+    let status = resp.status();
+    let is_json = resp
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(b"application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return resp;
+    }
+    let (parts, body) = resp.into_parts();
+    // Rejection texts are a line or two; anything longer is not one.
+    let text = axum::body::to_bytes(body, 64 * 1024)
+        .await
+        .ok()
+        .map(|b| String::from_utf8_lossy(&b).trim().to_string())
+        .filter(|t| !t.is_empty())
+        .unwrap_or_else(|| status.canonical_reason().unwrap_or("refused").to_string());
+    let mut out = (
+        status,
+        axum::Json(protocol::ApiError {
+            error: text,
+            field: None,
+        }),
+    )
+        .into_response();
+    // Keep what the refusal tells the client beyond its body (`Allow`).
+    for (k, v) in parts.headers.iter() {
+        if k != header::CONTENT_TYPE && k != header::CONTENT_LENGTH {
+            out.headers_mut().insert(k.clone(), v.clone());
+        }
+    }
+    out
 }
 
 async fn no_route(uri: axum::http::Uri) -> ServerError {
@@ -111,6 +150,36 @@ fn require(state: &AppState, headers: &HeaderMap, role: Role) -> Result<()> {
         None => Err(ServerError::Unauthorized(format!(
             "missing token: send `Authorization: Bearer <{name} token>` (DATA/tokens/{name})"
         ))),
+    }
+}
+
+/// The worker token, checked from the request's headers by an extractor
+/// that runs before any body is read: an unauthenticated upload is refused
+/// without being received.
+struct WorkerToken;
+
+/// The submit token, likewise.
+struct SubmitToken;
+
+impl axum::extract::FromRequestParts<Arc<AppState>> for WorkerToken {
+    type Rejection = ServerError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &Arc<AppState>,
+    ) -> Result<Self> {
+        require(state, &parts.headers, Role::Worker).map(|()| WorkerToken)
+    }
+}
+
+impl axum::extract::FromRequestParts<Arc<AppState>> for SubmitToken {
+    type Rejection = ServerError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &Arc<AppState>,
+    ) -> Result<Self> {
+        require(state, &parts.headers, Role::Submit).map(|()| SubmitToken)
     }
 }
 
@@ -216,8 +285,7 @@ fn parse_definition(def: &serde_json::Value) -> Result<(Study, String, &'static 
     }
 }
 
-async fn create_study(State(s): Shared, headers: HeaderMap, body: Bytes) -> Result<Response> {
-    require(&s, &headers, Role::Submit)?;
+async fn create_study(State(s): Shared, _auth: SubmitToken, body: Bytes) -> Result<Response> {
     let sub: SubmitStudy = parse_body(&body)?;
     let (study, source, format) = parse_definition(&sub.definition)?;
     if sub.scale.trim().is_empty() {
@@ -621,20 +689,18 @@ async fn get_run(
 
 async fn cancel_run(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: SubmitToken,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Submit)?;
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.cancel(id).await?).into_response())
 }
 
 async fn retry_run(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: SubmitToken,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Submit)?;
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.retry(id).await?).into_response())
 }
@@ -661,8 +727,7 @@ async fn run_episodes(
     Ok(axum::Json(s.store.episodes(id).await?).into_response())
 }
 
-async fn claim(State(s): Shared, headers: HeaderMap, body: Bytes) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
+async fn claim(State(s): Shared, _auth: WorkerToken, body: Bytes) -> Result<Response> {
     let req: ClaimRequest = parse_body(&body)?;
     if req.worker.trim().is_empty() {
         return Err(ServerError::invalid("worker", "must name the worker"));
@@ -683,11 +748,10 @@ async fn claim(State(s): Shared, headers: HeaderMap, body: Bytes) -> Result<Resp
 
 async fn heartbeat(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     Ok(axum::Json(s.store.heartbeat(id, &l.lease, s.lease_seconds).await?).into_response())
@@ -695,11 +759,10 @@ async fn heartbeat(
 
 async fn add_curve(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let b: CurveBatch = parse_body(&body)?;
     let rows = b
@@ -729,11 +792,10 @@ async fn add_curve(
 
 async fn add_episodes(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let b: EpisodeBatch = parse_body(&body)?;
     // Typed here, so a record the tables could not read is refused whole
@@ -774,12 +836,12 @@ struct CheckpointQuery {
 
 async fn put_checkpoint(
     State(s): Shared,
+    _auth: WorkerToken,
     headers: HeaderMap,
     Path(id): Path<String>,
     Query(q): Query<CheckpointQuery>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let lease = lease_header(&headers)?;
     let raw = q
@@ -794,10 +856,10 @@ async fn put_checkpoint(
 
 async fn get_checkpoint(
     State(s): Shared,
+    _auth: WorkerToken,
     headers: HeaderMap,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let lease = lease_header(&headers)?;
     s.store.verify_lease(id, &lease).await?;
@@ -822,11 +884,10 @@ async fn get_checkpoint(
 
 async fn complete(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     s.store.complete(id, &l.lease).await?;
@@ -836,11 +897,10 @@ async fn complete(
 
 async fn fail(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let f: FailRequest = parse_body(&body)?;
     let status = s.store.fail(id, &f.lease, &f.reason, f.permanent).await?;
@@ -854,11 +914,10 @@ async fn fail(
 
 async fn release(
     State(s): Shared,
-    headers: HeaderMap,
+    _auth: WorkerToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    require(&s, &headers, Role::Worker)?;
     let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     s.store.release(id, &l.lease).await?;

@@ -110,6 +110,20 @@ pub fn render(
     labels: &[(String, String)],
     inputs: &Inputs,
 ) -> Option<Result<String, DrawError>> {
+    // XML 1.0 has no place for most control characters (a NUL in a label
+    // made the SVG unreadable); studies submitted now cannot hold them,
+    // older ones are drawn with spaces instead. Plotters escapes the rest.
+    let labels: Vec<(String, String)> = labels
+        .iter()
+        .map(|(id, l)| {
+            let l = l
+                .chars()
+                .map(|c| if c.is_control() { ' ' } else { c })
+                .collect();
+            (id.clone(), l)
+        })
+        .collect();
+    let labels = labels.as_slice();
     Some(match name {
         "cot_decomp" => draw_cot_decomp(labels, &cot_decomp_data(labels, inputs.episodes)),
         "gait_emergence" => draw_emergence(labels, &emergence_data(labels, inputs.curves)),
@@ -1044,6 +1058,35 @@ mod tests {
         assert!(svg.starts_with("<svg") && svg.contains("Flat") && svg.contains("Slope"));
         // Two stacked segments per bar plus the legend swatches.
         assert!(svg.matches("<rect").count() >= 2 * bars.len() + 2, "{svg}");
+    }
+
+    /// A label with a NUL, markup and an ampersand still gives an SVG that
+    /// an XML parser reads, with the markup as text.
+    #[test]
+    fn hostile_labels_draw_well_formed_svg() {
+        let rec = json!({"cot_pos": 0.3, "cot_neg": 0.2, "cot": 0.5});
+        let eps = vec![ep("a", 1, FIXED_SPEED, 1.0, rec)];
+        let labels = vec![(
+            "a".to_string(),
+            "x\u{0}<script>alert(1)</script> & \r".to_string(),
+        )];
+        let none = BTreeMap::new();
+        let inputs = Inputs {
+            episodes: &eps,
+            curves: &[],
+            tilts: &none,
+            factors: &BTreeMap::new(),
+            full: None,
+            tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
+        };
+        let svg = render("cot_decomp", &labels, &inputs).unwrap().unwrap();
+        let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
+        assert!(
+            doc.descendants().all(|n| n.tag_name().name() != "script"),
+            "{svg}"
+        );
+        assert!(svg.contains("&lt;script&gt;"), "{svg}");
     }
 
     #[test]

@@ -84,7 +84,14 @@ pub struct ServerConfig {
     pub bind: SocketAddr,
     /// Lease length [s]; a worker heartbeats at a third of it.
     pub lease_seconds: u64,
+    /// The largest checkpoint upload the server reads [bytes]; larger ones
+    /// are refused (413) as they arrive, after the token check.
+    pub max_checkpoint_bytes: usize,
 }
+
+/// [`ServerConfig::max_checkpoint_bytes`] unless told: a paper-scale
+/// checkpoint (LSTM 256 with Adam moments) is tens of MB.
+pub const DEFAULT_MAX_CHECKPOINT_BYTES: usize = 512 * 1024 * 1024;
 
 /// A bound server: its address, tokens, and the future that serves until
 /// `shutdown` resolves.
@@ -117,6 +124,7 @@ pub async fn bind(
         store,
         tokens: tokens.clone(),
         lease_seconds: config.lease_seconds,
+        max_checkpoint_bytes: config.max_checkpoint_bytes,
     });
     // Lapsed leases are requeued by every claim too; this sweep keeps the
     // dashboard honest when no worker is asking.

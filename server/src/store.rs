@@ -28,6 +28,15 @@ use crate::error::{Result, ServerError};
 /// Attempts a run gets when the submission does not say.
 pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
 
+/// The most runs (conditions × seeds) one submission may create: the
+/// paper's largest study is 30, a seed sweep of a few hundred is plausible;
+/// 10⁵ seeds once took a minute of the server's CPU.
+pub const MAX_RUNS_PER_SUBMISSION: usize = 1000;
+
+/// The most runs the queue may hold at once; a submission that would pass
+/// it is refused whole.
+pub const MAX_QUEUED_RUNS: i64 = 10_000;
+
 /// The store of one data directory.
 pub struct Store {
     pool: SqlitePool,
@@ -196,14 +205,33 @@ impl Store {
 
     /// Creates a study, its conditions and one queued run per (condition, seed).
     pub async fn create_study(&self, new: NewStudy) -> Result<Submitted> {
+        let runs = new.conditions.len() * new.seeds.len();
+        if runs > MAX_RUNS_PER_SUBMISSION {
+            return Err(ServerError::invalid(
+                "seeds",
+                format!(
+                    "{} conditions × {} seeds make {runs} runs; one submission may create at \
+                     most {MAX_RUNS_PER_SUBMISSION}",
+                    new.conditions.len(),
+                    new.seeds.len()
+                ),
+            ));
+        }
         // Resolve every run before writing anything: a bad override or
-        // scale fails the whole submission.
-        let mut specs = Vec::new();
+        // scale fails the whole submission. The seed plays no part in it,
+        // so each condition is resolved (and its robot checked) once.
+        let mut specs = Vec::with_capacity(runs);
         for c in &new.conditions {
+            let Some((&first, _)) = new.seeds.split_first() else {
+                continue;
+            };
+            let spec = RunSpec::resolve(&new.study, c, &new.scale, first, &new.overrides)
+                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
             for &seed in &new.seeds {
-                let spec = RunSpec::resolve(&new.study, c, &new.scale, seed, &new.overrides)
-                    .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
-                specs.push(spec);
+                specs.push(RunSpec {
+                    seed,
+                    ..spec.clone()
+                });
             }
         }
         let definition = json_text(&new.study)?;
@@ -211,6 +239,20 @@ impl Store {
         let overrides = json_text(&new.overrides)?;
         let created = now_s();
         write_tx!(self, |tx| {
+            let queued: i64 = sqlx::query("SELECT COUNT(*) FROM runs WHERE status = 'queued'")
+                .fetch_one(&mut **tx)
+                .await?
+                .try_get(0)?;
+            if queued + specs.len() as i64 > MAX_QUEUED_RUNS {
+                return Err(ServerError::invalid(
+                    "seeds",
+                    format!(
+                        "the queue holds {queued} runs and this submission adds {}; it may hold \
+                         at most {MAX_QUEUED_RUNS}",
+                        specs.len()
+                    ),
+                ));
+            }
             let study_id: i64 = sqlx::query(
                 "INSERT INTO studies (name, title, scale, source, source_format, definition, \
                  seeds, overrides, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
@@ -709,10 +751,34 @@ impl Store {
         if bytes.is_empty() {
             return Err(ServerError::invalid("body", "the checkpoint is empty"));
         }
+        // The body must be a checkpoint, of the update it claims to be:
+        // it becomes the run's resume point and older ones are deleted.
+        let written_after = locomotion::run::checkpoint_update(bytes)
+            .map_err(|e| ServerError::invalid("body", e.to_string()))?;
+        if written_after != update as u64 {
+            return Err(ServerError::invalid(
+                "update",
+                format!("the checkpoint was written after update {written_after}, not {update}"),
+            ));
+        }
         let dir = self.artifacts.join(format!("run-{id}"));
         let path = dir.join(format!("checkpoint-{update:08}.safetensors"));
         write_tx!(self, |tx| {
             Self::check_lease(tx, id, lease).await?;
+            let row = sqlx::query("SELECT updates_total, checkpoint_update FROM runs WHERE id = ?")
+                .bind(id)
+                .fetch_one(&mut **tx)
+                .await?;
+            let (total, last): (i64, Option<i64>) = (row.try_get(0)?, row.try_get(1)?);
+            let last = last.unwrap_or(0);
+            if update < last || update > total {
+                return Err(ServerError::invalid(
+                    "update",
+                    format!(
+                        "must lie in [{last}, {total}] (the last checkpoint, the run's updates), got {update}"
+                    ),
+                ));
+            }
             std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
             // Written beside, then renamed: a reader never sees half a file.
             let tmp = path.with_extension("partial");
@@ -791,6 +857,46 @@ impl Store {
     pub async fn complete(&self, id: i64, lease: &str) -> Result<()> {
         write_tx!(self, |tx| {
             Self::check_lease(tx, id, lease).await?;
+            // A run succeeds on what the server holds, not on the worker's
+            // word: every update of its scale logged, every episode of its
+            // evaluation plan stored.
+            let row = sqlx::query("SELECT spec, updates_total FROM runs WHERE id = ?")
+                .bind(id)
+                .fetch_one(&mut **tx)
+                .await?;
+            let (spec, total): (String, i64) = (row.try_get(0)?, row.try_get(1)?);
+            let logged: i64 = sqlx::query(
+                "SELECT COUNT(*) FROM curves WHERE run_id = ? AND \"update\" BETWEEN 1 AND ?",
+            )
+            .bind(id)
+            .bind(total)
+            .fetch_one(&mut **tx)
+            .await?
+            .try_get(0)?;
+            if logged < total {
+                return Err(ServerError::Conflict(format!(
+                    "run {id} cannot complete: {logged} of its {total} updates are logged"
+                )));
+            }
+            let spec: RunSpec = serde_json::from_str(&spec).map_err(|e| ServerError::Stored {
+                what: format!("spec of run {id}"),
+                problem: e.to_string(),
+            })?;
+            for (protocol, want) in spec.expected_episodes() {
+                let have: i64 =
+                    sqlx::query("SELECT COUNT(*) FROM episodes WHERE run_id = ? AND protocol = ?")
+                        .bind(id)
+                        .bind(protocol)
+                        .fetch_one(&mut **tx)
+                        .await?
+                        .try_get(0)?;
+                if (have as usize) < want {
+                    return Err(ServerError::Conflict(format!(
+                        "run {id} cannot complete: {have} of its {want} {protocol} episodes are \
+                         stored"
+                    )));
+                }
+            }
             sqlx::query(
                 "UPDATE runs SET status = 'succeeded', lease_holder = NULL, lease_token = NULL, \
                  lease_expires_ms = NULL, error = NULL, finished_at = ? WHERE id = ?",

@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use locomotion::metrics::EpisodeRecord;
-use locomotion::run::{self, Checkpointed, Protocol, RunDir, RunSpec, UpdateLog};
+use locomotion::run::{self, Checkpointed, RunDir, RunSpec, UpdateLog};
 use locomotion::spec::CommandSet;
 use protocol::{Claim, EpisodeRow};
 
@@ -302,25 +302,7 @@ fn train_and_evaluate(
         return Ok(Attempt::Stopped);
     }
     let sagittal = spec.condition.commands == CommandSet::Forward;
-    let mut protocols: Vec<(Protocol, usize)> = spec
-        .scale
-        .eval_speeds
-        .iter()
-        .map(|v| (Protocol::FixedSpeed(*v), spec.scale.eval_episodes))
-        .collect();
-    if spec.scale.phase_episodes > 0 {
-        protocols.push((Protocol::ForwardPhase, spec.scale.phase_episodes));
-    }
-    if spec.condition.commands == CommandSet::Omni && spec.scale.omni_episodes > 0 {
-        protocols.push((Protocol::OmniRandom, spec.scale.omni_episodes));
-    }
-    if spec.scale.push_episodes > 0 {
-        protocols.push((
-            Protocol::PushRecovery(run::PUSH_SPEED),
-            spec.scale.push_episodes,
-        ));
-    }
-    for (protocol, episodes) in protocols {
+    for (protocol, episodes) in spec.evaluation_plan() {
         if should_stop() {
             // The checkpoint is final; the next attempt only re-evaluates.
             return Ok(Attempt::Stopped);
