@@ -374,6 +374,10 @@ impl Table {
                     Best::Lower => pick.fold(f64::INFINITY, f64::min),
                     Best::Higher => pick.fold(f64::NEG_INFINITY, f64::max),
                 };
+                // A group whose values all tie has no best.
+                if members.iter().all(|m| m.1 == target) {
+                    continue;
+                }
                 out.extend(members.iter().filter(|m| m.1 == target).map(|m| (m.0, i)));
             }
         }
@@ -461,6 +465,9 @@ impl Table {
             })
             .collect();
         out += &format!("\\label{{tab:{label}}}\n\\centering\n");
+        // Shrunk to the column when wider, as papers do (graphicx); a table
+        // that fits keeps its size.
+        out += "\\resizebox{\\ifdim\\width>\\columnwidth\\columnwidth\\else\\width\\fi}{!}{%\n";
         out += &format!("\\begin{{tabular}}{{{align}}}\n\\hline\n");
         let heads: Vec<&str> = shown
             .iter()
@@ -513,7 +520,7 @@ impl Table {
                 shown.len()
             );
         }
-        out += "\\end{tabular}\n\\end{table}\n";
+        out += "\\end{tabular}%\n}\n\\end{table}\n";
         out
     }
 }
@@ -719,15 +726,13 @@ mod tests {
             ..Default::default()
         };
         let tex = t.to_latex();
-        // Per speed: B's CoT at 0.5 m/s, A's at 1.0 m/s; survival ties at 0.5 are both bold.
+        // Per speed: B's CoT at 0.5 m/s, A's at 1.0 m/s; survival ties at
+        // 0.5 m/s, so neither is bold (a group that all ties has no best).
         assert!(
-            tex.contains("B & 0.5 & $\\mathbf{0.55{\\pm}0.01}$ & \\textbf{0.90}"),
+            tex.contains("B & 0.5 & $\\mathbf{0.55{\\pm}0.01}$ & 0.90"),
             "{tex}"
         );
-        assert!(
-            tex.contains("A & 0.5 & $0.60{\\pm}0.01$ & \\textbf{0.90}"),
-            "{tex}"
-        );
+        assert!(tex.contains("A & 0.5 & $0.60{\\pm}0.01$ & 0.90"), "{tex}");
         assert!(
             tex.contains("A & 1.0 & $\\mathbf{0.50{\\pm}0.01}$ & \\textbf{1.00}"),
             "{tex}"

@@ -909,6 +909,74 @@ fn every_refusal_is_a_json_error() {
     let _ = std::fs::remove_dir_all(&data);
 }
 
+/// A submission resent under its Idempotency-Key creates nothing more, and
+/// list routes answer pages with the next page's cursor.
+#[test]
+fn idempotent_submissions_and_paged_lists() {
+    let data = temp_dir("idem-sub");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let body = json!({
+        "definition": std::fs::read_to_string(forward_toml()).unwrap(),
+        "scale": "smoke",
+        "conditions": ["flat"],
+        "seeds": [1, 2, 3],
+    })
+    .to_string();
+    let post = |key: &str, body: &str| -> (u16, Value) {
+        let mut resp = agent()
+            .post(&format!("{}/api/studies", s.url))
+            .header("Authorization", &format!("Bearer {}", s.token("submit")))
+            .header("Idempotency-Key", key)
+            .header("Content-Type", "application/json")
+            .send(body.as_bytes())
+            .expect("the server answers");
+        let status = resp.status().as_u16();
+        let text = resp.body_mut().read_to_string().unwrap_or_default();
+        (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+    };
+    let (first, a) = post("sweep-1", &body);
+    let (again, b) = post("sweep-1", &body);
+    assert_eq!((first, again), (201, 200), "{a} {b}");
+    assert_eq!(a, b);
+    let (other, e) = post("sweep-1", &body.replace("[1,2,3]", "[4]"));
+    assert_eq!(other, 422, "{e}");
+    assert!(
+        e["error"]
+            .as_str()
+            .unwrap()
+            .contains("different submission"),
+        "{e}"
+    );
+    assert_eq!(
+        get_json(&format!("{}/api/studies", s.url))
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+    // Pages of two runs: 1–2, then 3.
+    let mut resp = agent()
+        .get(&format!("{}/api/runs?limit=2", s.url))
+        .call()
+        .unwrap();
+    let next = resp
+        .headers()
+        .get("x-next-page")
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_string();
+    let page: Value = serde_json::from_str(&resp.body_mut().read_to_string().unwrap()).unwrap();
+    assert_eq!(page.as_array().unwrap().len(), 2);
+    let rest = get_json(&format!("{}/api/runs?limit=2&{next}", s.url));
+    assert_eq!(rest.as_array().unwrap().len(), 1, "{next}: {rest}");
+    assert_eq!(
+        call("get", &format!("{}/api/runs?limit=0", s.url), None, None).0,
+        422
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
 #[test]
 fn a_resent_batch_is_stored_once() {
     let data = temp_dir("idem");

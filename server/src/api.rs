@@ -285,7 +285,27 @@ fn parse_definition(def: &serde_json::Value) -> Result<(Study, String, &'static 
     }
 }
 
-async fn create_study(State(s): Shared, _auth: SubmitToken, body: Bytes) -> Result<Response> {
+/// The header that makes a submission idempotent.
+pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
+
+async fn create_study(
+    State(s): Shared,
+    _auth: SubmitToken,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response> {
+    let key = match headers.get(IDEMPOTENCY_HEADER) {
+        None => None,
+        Some(v) => {
+            let k =
+                v.to_str().ok().map(str::trim).filter(|k| {
+                    !k.is_empty() && k.len() <= 200 && !k.chars().any(char::is_control)
+                });
+            Some(k.ok_or_else(|| {
+                ServerError::invalid("Idempotency-Key", "must be 1 to 200 printable characters")
+            })?)
+        }
+    };
     let sub: SubmitStudy = parse_body(&body)?;
     let (study, source, format) = parse_definition(&sub.definition)?;
     if sub.scale.trim().is_empty() {
@@ -360,7 +380,12 @@ async fn create_study(State(s): Shared, _auth: SubmitToken, body: Bytes) -> Resu
             format!("must be between 1 and 100, got {max_attempts}"),
         ));
     }
-    let out = s
+    use sha2::Digest;
+    let request_sha256: String = sha2::Sha256::digest(&body)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let (out, created) = s
         .store
         .create_study(NewStudy {
             study,
@@ -371,19 +396,39 @@ async fn create_study(State(s): Shared, _auth: SubmitToken, body: Bytes) -> Resu
             conditions,
             overrides: sub.set,
             max_attempts,
+            idempotency: key.map(|k| (k.to_string(), request_sha256)),
         })
         .await?;
+    if !created {
+        // The same submission again: the study it made, created nothing.
+        return Ok((StatusCode::OK, axum::Json(out)).into_response());
+    }
     tracing::info!("study {} submitted: {} runs", out.study, out.runs);
     Ok((StatusCode::CREATED, axum::Json(out)).into_response())
+}
+
+#[derive(Deserialize)]
+struct StudiesQuery {
+    before: Option<String>,
+    limit: Option<String>,
 }
 
 async fn list_studies(
     State(s): Shared,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     headers: HeaderMap,
+    Query(q): Query<StudiesQuery>,
 ) -> Result<Response> {
     require_read(&s, peer, &headers)?;
-    Ok(axum::Json(s.store.studies().await?).into_response())
+    let before = q
+        .before
+        .as_deref()
+        .map(|v| parse_id("before", v))
+        .transpose()?;
+    let limit = page_limit(q.limit.as_deref())?;
+    let studies = s.store.studies(before, limit).await?;
+    let next = studies.last().map(|st| format!("before={}", st.id));
+    Ok(page(&studies, limit, next))
 }
 
 async fn get_study(
@@ -649,6 +694,44 @@ async fn get_figure(
 struct RunsQuery {
     study: Option<String>,
     status: Option<String>,
+    after: Option<String>,
+    limit: Option<String>,
+}
+
+/// The name of the response header that carries the next page's cursor
+/// (`after=` for runs, `before=` for studies) when a page is full.
+pub const NEXT_PAGE_HEADER: &str = "x-next-page";
+
+/// `limit` of a list route: 1 to `PAGE_LIMIT`, `PAGE_LIMIT` when absent.
+fn page_limit(raw: Option<&str>) -> Result<i64> {
+    match raw {
+        None => Ok(crate::store::PAGE_LIMIT),
+        Some(v) => v
+            .parse::<i64>()
+            .ok()
+            .filter(|n| (1..=crate::store::PAGE_LIMIT).contains(n))
+            .ok_or_else(|| {
+                ServerError::invalid(
+                    "limit",
+                    format!(
+                        "`{v}` is not a whole number from 1 to {}",
+                        crate::store::PAGE_LIMIT
+                    ),
+                )
+            }),
+    }
+}
+
+/// A page as JSON, with the cursor of the next one when it is full.
+fn page<T: serde::Serialize>(rows: &[T], limit: i64, cursor: Option<String>) -> Response {
+    let mut resp = axum::Json(rows).into_response();
+    if rows.len() as i64 == limit
+        && let Some(c) = cursor
+        && let Ok(v) = HeaderValue::from_str(&c)
+    {
+        resp.headers_mut().insert(NEXT_PAGE_HEADER, v);
+    }
+    resp
 }
 
 async fn list_runs(
@@ -672,8 +755,23 @@ async fn list_runs(
             )
         })?),
     };
-    let runs = s.store.runs(&RunFilter { study, status }).await?;
-    Ok(axum::Json(runs).into_response())
+    let after = q
+        .after
+        .as_deref()
+        .map(|v| parse_id("after", v))
+        .transpose()?;
+    let limit = page_limit(q.limit.as_deref())?;
+    let runs = s
+        .store
+        .runs(&RunFilter {
+            study,
+            status,
+            after,
+            limit,
+        })
+        .await?;
+    let next = runs.last().map(|r| format!("after={}", r.id));
+    Ok(page(&runs, limit, next))
 }
 
 async fn get_run(

@@ -53,13 +53,14 @@ pub const ROUTES: &[Route] = &[
     r(
         "get",
         "/api/studies",
-        "Every study with its run counts by status",
+        "Studies, newest first, with their run counts by status (pages: ?limit=N up to 1000, \
+         ?before=ID; a full page names the next in the x-next-page header)",
         Access::Read,
     ),
     r(
         "post",
         "/api/studies",
-        "Submit a study definition (TOML text or JSON object) and a seed sweep; queues one run per condition × seed",
+        "Submit a study definition (TOML text or JSON object) and a seed sweep; queues one run per condition × seed (at most 1000 per submission); an Idempotency-Key header makes a resent submission answer its first study (200) instead of creating another",
         Access::Submit,
     ),
     r(
@@ -95,7 +96,8 @@ pub const ROUTES: &[Route] = &[
     r(
         "get",
         "/api/runs",
-        "Runs (filter with ?study=ID and ?status=S)",
+        "Runs (filter with ?study=ID and ?status=S; pages: ?limit=N up to 1000, ?after=ID; a \
+         full page names the next in the x-next-page header)",
         Access::Read,
     ),
     r(

@@ -62,6 +62,8 @@ pub struct NewStudy {
     pub overrides: Vec<String>,
     /// Attempts per run.
     pub max_attempts: u32,
+    /// The submission's `Idempotency-Key` and the SHA-256 of its body.
+    pub idempotency: Option<(String, String)>,
 }
 
 /// A study with its conditions' labels.
@@ -85,7 +87,15 @@ pub struct RunFilter {
     pub study: Option<i64>,
     /// Only runs in this state.
     pub status: Option<RunStatus>,
+    /// Only runs with an id above this (the cursor of the previous page).
+    pub after: Option<i64>,
+    /// At most this many, in id order.
+    pub limit: i64,
 }
+
+/// The most rows a list route answers per page (and its default): one
+/// submission's runs fit in one.
+pub const PAGE_LIMIT: i64 = 1000;
 
 /// An episode with the run it belongs to.
 #[derive(Clone, Debug)]
@@ -204,7 +214,11 @@ impl Store {
     }
 
     /// Creates a study, its conditions and one queued run per (condition, seed).
-    pub async fn create_study(&self, new: NewStudy) -> Result<Submitted> {
+    /// Creates the study and its runs: (what was submitted, whether it was
+    /// created now). Under an idempotency key already used for the same
+    /// body it creates nothing and answers the first study; the same key
+    /// with another body is refused.
+    pub async fn create_study(&self, new: NewStudy) -> Result<(Submitted, bool)> {
         let runs = new.conditions.len() * new.seeds.len();
         if runs > MAX_RUNS_PER_SUBMISSION {
             return Err(ServerError::invalid(
@@ -239,6 +253,31 @@ impl Store {
         let overrides = json_text(&new.overrides)?;
         let created = now_s();
         write_tx!(self, |tx| {
+            if let Some((key, sha)) = &new.idempotency {
+                let seen = sqlx::query(
+                    "SELECT request_sha256, study_id, runs FROM submission_keys WHERE key = ?",
+                )
+                .bind(key)
+                .fetch_optional(&mut **tx)
+                .await?;
+                if let Some(row) = seen {
+                    let first: String = row.try_get(0)?;
+                    if &first != sha {
+                        return Err(ServerError::invalid(
+                            "Idempotency-Key",
+                            format!("`{key}` was used for a different submission"),
+                        ));
+                    }
+                    let runs: i64 = row.try_get(2)?;
+                    return Ok((
+                        Submitted {
+                            study: row.try_get(1)?,
+                            runs: runs as usize,
+                        },
+                        false,
+                    ));
+                }
+            }
             let queued: i64 = sqlx::query("SELECT COUNT(*) FROM runs WHERE status = 'queued'")
                 .fetch_one(&mut **tx)
                 .await?
@@ -306,10 +345,26 @@ impl Store {
                 .execute(&mut **tx)
                 .await?;
             }
-            Ok(Submitted {
-                study: study_id,
-                runs: specs.len(),
-            })
+            if let Some((key, sha)) = &new.idempotency {
+                sqlx::query(
+                    "INSERT INTO submission_keys (key, request_sha256, study_id, runs, \
+                     created_at) VALUES (?, ?, ?, ?, ?)",
+                )
+                .bind(key)
+                .bind(sha)
+                .bind(study_id)
+                .bind(specs.len() as i64)
+                .bind(created)
+                .execute(&mut **tx)
+                .await?;
+            }
+            Ok((
+                Submitted {
+                    study: study_id,
+                    runs: specs.len(),
+                },
+                true,
+            ))
         })
     }
 
@@ -366,10 +421,15 @@ impl Store {
     }
 
     /// Every study, newest first.
-    pub async fn studies(&self) -> Result<Vec<StudyInfo>> {
-        let rows = sqlx::query("SELECT * FROM studies ORDER BY id DESC")
-            .fetch_all(&self.pool)
-            .await?;
+    /// Studies, newest first: at most `limit`, older than `before` when given.
+    pub async fn studies(&self, before: Option<i64>, limit: i64) -> Result<Vec<StudyInfo>> {
+        let rows = sqlx::query(
+            "SELECT * FROM studies WHERE (?1 IS NULL OR id < ?1) ORDER BY id DESC LIMIT ?2",
+        )
+        .bind(before)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
         let mut out = Vec::with_capacity(rows.len());
         for r in &rows {
             out.push(self.study_info(r).await?);
@@ -418,11 +478,13 @@ impl Store {
         let sql = format!(
             "SELECT {RUN_COLUMNS} FROM runs r JOIN conditions c ON c.id = r.condition_id \
              WHERE (?1 IS NULL OR r.study_id = ?1) AND (?2 IS NULL OR r.status = ?2) \
-             ORDER BY r.id"
+             AND (?3 IS NULL OR r.id > ?3) ORDER BY r.id LIMIT ?4"
         );
         let rows = sqlx::query(&sql)
             .bind(filter.study)
             .bind(filter.status.map(RunStatus::as_str))
+            .bind(filter.after)
+            .bind(filter.limit)
             .fetch_all(&self.pool)
             .await?;
         rows.iter().map(run_info).collect()
