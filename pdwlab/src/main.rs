@@ -152,6 +152,9 @@ enum Command {
         /// The largest checkpoint upload accepted [MiB].
         #[arg(long, default_value_t = server::DEFAULT_MAX_CHECKPOINT_BYTES / (1024 * 1024))]
         max_checkpoint_mb: usize,
+        /// The longest one request may take, its body included [s].
+        #[arg(long, default_value_t = server::DEFAULT_REQUEST_TIMEOUT_SECONDS)]
+        request_timeout_seconds: u64,
     },
     /// A pull worker: claims queued runs, trains, evaluates, reports.
     Worker {
@@ -658,7 +661,14 @@ fn main() -> Result<()> {
             bind,
             lease_seconds,
             max_checkpoint_mb,
-        } => service_cmd::serve(&data, bind, lease_seconds, max_checkpoint_mb),
+            request_timeout_seconds,
+        } => service_cmd::serve(
+            &data,
+            bind,
+            lease_seconds,
+            max_checkpoint_mb,
+            request_timeout_seconds,
+        ),
         Command::Worker {
             server,
             token,

@@ -86,6 +86,7 @@ pub fn serve(
     bind: SocketAddr,
     lease_seconds: u64,
     max_checkpoint_mb: usize,
+    request_timeout_seconds: u64,
 ) -> Result<()> {
     let rt = runtime()?;
     rt.block_on(async {
@@ -95,6 +96,7 @@ pub fn serve(
                 bind,
                 lease_seconds,
                 max_checkpoint_bytes: max_checkpoint_mb.saturating_mul(1024 * 1024),
+                request_timeout_seconds,
             },
             shutdown_signal(),
         )
@@ -393,6 +395,7 @@ pub fn up(opts: Up) -> Result<()> {
             bind: opts.bind,
             lease_seconds: opts.lease_seconds,
             max_checkpoint_bytes: server::DEFAULT_MAX_CHECKPOINT_BYTES,
+            request_timeout_seconds: server::DEFAULT_REQUEST_TIMEOUT_SECONDS,
         },
         async {
             let _ = rx.await;

@@ -909,6 +909,46 @@ fn every_refusal_is_a_json_error() {
     let _ = std::fs::remove_dir_all(&data);
 }
 
+/// A client that stops halfway through its body is answered 408 (JSON) at
+/// the request deadline and its connection closed.
+#[test]
+fn a_stalled_request_is_cut_off_at_its_deadline() {
+    use std::io::{Read, Write};
+    let data = temp_dir("stall");
+    let s = Server::start_with(
+        &data,
+        60,
+        "127.0.0.1:0",
+        &["--request-timeout-seconds", "1"],
+    );
+    let mut conn = std::net::TcpStream::connect(s.addr()).unwrap();
+    conn.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let token = s.token("submit");
+    write!(
+        conn,
+        "POST /api/studies HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {token}\r\n\
+         Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{{\"defin"
+    )
+    .unwrap();
+    let started = std::time::Instant::now();
+    let mut answer = String::new();
+    let _ = conn.read_to_string(&mut answer);
+    let waited = started.elapsed();
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer:?}");
+    assert!(answer.contains("\"error\""), "{answer}");
+    assert!(
+        waited < Duration::from_secs(10),
+        "answered after {waited:?}"
+    );
+    // The server is still answering others.
+    assert_eq!(
+        call("get", &format!("{}/api/health", s.url), None, None).0,
+        200
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
 /// A submission resent under its Idempotency-Key creates nothing more, and
 /// list routes answer pages with the next page's cursor.
 #[test]

@@ -35,6 +35,8 @@ pub struct AppState {
     pub lease_seconds: u64,
     /// The largest checkpoint upload read [bytes].
     pub max_checkpoint_bytes: usize,
+    /// The longest a request may take, its body included.
+    pub request_timeout: std::time::Duration,
 }
 
 type Shared = State<Arc<AppState>>;
@@ -42,6 +44,7 @@ type Shared = State<Arc<AppState>>;
 /// The whole application.
 pub fn router(state: Arc<AppState>) -> Router {
     let checkpoint_limit = state.max_checkpoint_bytes;
+    let deadline = state.request_timeout;
     Router::new()
         .route("/api/health", get(health))
         .route("/api/openapi.json", get(openapi_doc))
@@ -76,6 +79,24 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/", get(web::index))
         .route("/web/{file}", get(web::file))
         .fallback(no_route)
+        .layer(axum::middleware::from_fn(
+            move |req: axum::extract::Request, next: axum::middleware::Next| async move {
+                // A client that sends its body slowly, or stops, holds a
+                // connection and a task only this long.
+                match tokio::time::timeout(deadline, next.run(req)).await {
+                    Ok(resp) => resp,
+                    Err(_) => (
+                        StatusCode::REQUEST_TIMEOUT,
+                        [(header::CONNECTION, "close")],
+                        axum::Json(protocol::ApiError {
+                            error: format!("the request took longer than {} s", deadline.as_secs()),
+                            field: None,
+                        }),
+                    )
+                        .into_response(),
+                }
+            },
+        ))
         .layer(axum::middleware::map_response(json_refusals))
         .with_state(state)
 }

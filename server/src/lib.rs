@@ -87,7 +87,14 @@ pub struct ServerConfig {
     /// The largest checkpoint upload the server reads [bytes]; larger ones
     /// are refused (413) as they arrive, after the token check.
     pub max_checkpoint_bytes: usize,
+    /// How long one request may take, its body included [s]: a client that
+    /// stops halfway is answered 408 and its connection closed.
+    pub request_timeout_seconds: u64,
 }
+
+/// [`ServerConfig::request_timeout_seconds`] unless told: a paper-scale
+/// checkpoint over a slow link, with room to spare.
+pub const DEFAULT_REQUEST_TIMEOUT_SECONDS: u64 = 300;
 
 /// [`ServerConfig::max_checkpoint_bytes`] unless told: a paper-scale
 /// checkpoint (LSTM 256 with Adam moments) is tens of MB.
@@ -125,6 +132,7 @@ pub async fn bind(
         tokens: tokens.clone(),
         lease_seconds: config.lease_seconds,
         max_checkpoint_bytes: config.max_checkpoint_bytes,
+        request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
     });
     // Lapsed leases are requeued by every claim too; this sweep keeps the
     // dashboard honest when no worker is asking.

@@ -73,9 +73,15 @@ pub struct Server {
 
 impl Server {
     pub fn start(data: &Path, lease: u64, bind: &str) -> Server {
+        Server::start_with(data, lease, bind, &[])
+    }
+
+    /// `start` with more `pdwlab serve` arguments.
+    pub fn start_with(data: &Path, lease: u64, bind: &str, extra: &[&str]) -> Server {
         let mut child = Command::new(BIN)
             .args(["serve", "--data", data.to_str().unwrap(), "--bind", bind])
             .args(["--lease-seconds", &lease.to_string()])
+            .args(extra)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::piped())
             .spawn()
