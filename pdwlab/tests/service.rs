@@ -591,7 +591,7 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             format!("{}/api/worker/runs/{run}/heartbeat", s.url),
             sub(json!({"lease": "stale"})),
             409,
-            "lease",
+            "this lease was never issued for it",
         ),
         (
             "get",
@@ -806,6 +806,16 @@ fn a_workers_claims_are_checked_before_they_are_stored() {
         get_json(&format!("{}/api/runs/{run}", s.url))["status"],
         "running",
         "nothing was completed or stored"
+    );
+    // A lease the run had, once it is released, is told apart from one it never had.
+    let release = format!("/api/worker/runs/{run}/release");
+    assert_eq!(worker_post(&s, &release, json!({ "lease": lease })).0, 200);
+    let heartbeat = format!("/api/worker/runs/{run}/heartbeat");
+    let (status, e) = worker_post(&s, &heartbeat, json!({ "lease": lease }));
+    assert_eq!(status, 409, "{e}");
+    assert!(
+        e["error"].as_str().unwrap().contains("no longer the run's"),
+        "{e}"
     );
     let _ = std::fs::remove_dir_all(&data);
 }

@@ -627,6 +627,12 @@ impl Store {
             let run: i64 = row.try_get("id")?;
             let checkpoint: Option<i64> = row.try_get("checkpoint_update")?;
             let spec: String = row.try_get("spec")?;
+            sqlx::query("INSERT INTO issued_leases (token, run_id, issued_at) VALUES (?, ?, ?)")
+                .bind(&lease)
+                .bind(run)
+                .bind(now / 1000)
+                .execute(&mut **tx)
+                .await?;
             sqlx::query("DELETE FROM curves WHERE run_id = ? AND \"update\" > ?")
                 .bind(run)
                 .bind(checkpoint.unwrap_or(0))
@@ -666,10 +672,22 @@ impl Store {
             return Err(ServerError::Conflict(format!("run {id} was cancelled")));
         }
         if status != RunStatus::Running || token.as_deref() != Some(lease) {
-            return Err(ServerError::Conflict(format!(
-                "run {id}: this lease is no longer the run's (it lapsed and the run was \
-                 requeued or re-claimed); stop working on it"
-            )));
+            let issued: Option<i64> =
+                sqlx::query("SELECT run_id FROM issued_leases WHERE token = ? AND run_id = ?")
+                    .bind(lease)
+                    .bind(id)
+                    .fetch_optional(&mut **tx)
+                    .await?
+                    .map(|r| r.try_get(0))
+                    .transpose()?;
+            return Err(ServerError::Conflict(if issued.is_some() {
+                format!(
+                    "run {id}: this lease is no longer the run's (it lapsed and the run was \
+                     requeued or re-claimed); stop working on it"
+                )
+            } else {
+                format!("run {id}: this lease was never issued for it; claim the run first")
+            }));
         }
         Ok(status)
     }
