@@ -392,6 +392,7 @@ mod tests {
             "tracking_error",
             "tracking_error_x",
             "tracking_error_xy",
+            "tracking_error_yaw",
             "tracking_kernel",
             "work_neg",
             "work_per_m",

@@ -513,6 +513,9 @@ pub enum Protocol {
     /// per episode from the full deployment distribution (no curriculum),
     /// binned afterwards by [`command::direction_bin`].
     OmniRandom,
+    /// One fixed command (v_x*, v_y*, ω_z*) for every episode (the
+    /// walking check of the omnidirectional robot, [`OMNI_CHECK`]).
+    Command([f64; 3]),
     /// Push recovery at a fixed forward speed: the training pushes
     /// (tab:impl_sim: Δv ~ U(±0.5) m/s every 5 s) under otherwise nominal
     /// dynamics; reported as survival (Sec. V-A).
@@ -522,6 +525,25 @@ pub enum Protocol {
 /// Commanded forward speed of the push-recovery protocol [m/s] (the paper
 /// does not give one; the forward study's middle speed).
 pub const PUSH_SPEED: f64 = 1.0;
+
+/// The commands a walking omnidirectional policy must follow (issue 20's
+/// criterion): forward 1.0 m/s, backward 0.5 m/s, lateral 0.5 m/s, and
+/// turning at 0.5 rad/s while walking 0.5 m/s.
+pub const OMNI_CHECK: [(&str, [f64; 3]); 4] = [
+    ("forward", [1.0, 0.0, 0.0]),
+    ("backward", [-0.5, 0.0, 0.0]),
+    ("lateral", [0.0, 0.5, 0.0]),
+    ("turning", [0.5, 0.0, 0.5]),
+];
+
+/// A command of [`OMNI_CHECK`] is walked when its episodes survive at
+/// least this often …
+pub const WALK_SURVIVAL: f64 = 0.95;
+/// … with planar tracking error [m/s] and yaw-rate error [rad/s] below
+/// this …
+pub const WALK_TRACKING: f64 = 0.2;
+/// … and gait symmetry at least this.
+pub const WALK_SYMMETRY: f64 = 0.85;
 
 /// The phase protocol's commanded-speed range [m/s] (Sec. IV-D).
 pub const PHASE_SPEEDS: [f64; 2] = [0.4, 1.6];
@@ -533,6 +555,7 @@ impl Protocol {
             Protocol::FixedSpeed(_) => "fixed_speed",
             Protocol::ForwardPhase => "forward_phase",
             Protocol::OmniRandom => "omni_random",
+            Protocol::Command(_) => "command",
             Protocol::PushRecovery(_) => "push_recovery",
         }
     }
@@ -542,6 +565,7 @@ impl Protocol {
         match self {
             Protocol::FixedSpeed(v) | Protocol::PushRecovery(v) => *v,
             Protocol::ForwardPhase | Protocol::OmniRandom => 0.0,
+            Protocol::Command(c) => c[0].hypot(c[1]),
         }
     }
 
@@ -567,6 +591,7 @@ impl Protocol {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9A5E_0000);
         match self {
             Protocol::FixedSpeed(v) | Protocol::PushRecovery(v) => vec![[*v, 0.0, 0.0]; episodes],
+            Protocol::Command(c) => vec![*c; episodes],
             Protocol::ForwardPhase => (0..episodes)
                 .map(|_| [rng.random_range(PHASE_SPEEDS[0]..PHASE_SPEEDS[1]), 0.0, 0.0])
                 .collect(),
@@ -598,6 +623,8 @@ pub struct EvalReport {
     /// Mean velocity-tracking error (sagittal form for the forward study,
     /// planar otherwise) [m/s].
     pub tracking_error: f64,
+    /// Mean yaw-rate tracking error [rad/s].
+    pub tracking_error_yaw: f64,
     /// Mean realised speed d / (T Δt) [m/s].
     pub mean_speed: f64,
     /// Mean distance travelled (path length) [m].
@@ -766,6 +793,7 @@ pub fn evaluate(
                 e.tracking_error_xy
             }
         }),
+        tracking_error_yaw: mean(&|e| e.tracking_error_yaw),
         mean_speed: mean(&|e| e.mean_speed),
         distance: mean(&|e| e.distance),
         displacement: mean(&|e| e.displacement),

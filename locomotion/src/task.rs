@@ -99,6 +99,9 @@ pub struct EpisodeSummary {
     pub tracking_error_x: f64,
     /// (1/T) Σ ‖v_xy − c_v‖ (planar form) [m/s].
     pub tracking_error_xy: f64,
+    /// (1/T) Σ |ω_z − ω_z*| [rad/s] (yaw rate in the yaw frame).
+    #[serde(default)]
+    pub tracking_error_yaw: f64,
     /// Progress along the commanded direction [m]: Σ_t (v_xy · ĉ_v) Δt in
     /// the yaw frame (ĉ_v the command in force; 0 while it is zero).
     #[serde(default)]
@@ -167,6 +170,7 @@ struct EnvState {
     path: PathLength,
     err_x: f64,
     err_xy: f64,
+    err_yaw: f64,
     progress: f64,
     commanded: f64,
     work_pos: f64,
@@ -362,6 +366,7 @@ impl LocomotionEnv {
                     path: PathLength::default(),
                     err_x: 0.0,
                     err_xy: 0.0,
+                    err_yaw: 0.0,
                     progress: 0.0,
                     commanded: 0.0,
                     work_pos: 0.0,
@@ -615,6 +620,7 @@ impl LocomotionEnv {
         e.path = PathLength::start(xy);
         e.err_x = 0.0;
         e.err_xy = 0.0;
+        e.err_yaw = 0.0;
         e.progress = 0.0;
         e.commanded = 0.0;
         e.work_pos = 0.0;
@@ -818,6 +824,7 @@ impl LocomotionEnv {
             let c = self.envs[i].cmd.current;
             let err_x = (v[0] as f64 - c[0]).abs();
             let err_xy = (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]);
+            let err_yaw = (frame.ang_vel_yaw[2] as f64 - c[2]).abs();
             // Progress along the commanded direction, both in the yaw frame,
             // so an arc under a turning command progresses all along it.
             let c_speed = c[0].hypot(c[1]);
@@ -850,6 +857,7 @@ impl LocomotionEnv {
             self.window_f1 += base[0];
             e.err_x += err_x;
             e.err_xy += err_xy;
+            e.err_yaw += err_yaw;
             e.progress += along * dt;
             e.commanded += c_speed * dt;
             e.work_pos += wp;
@@ -902,6 +910,7 @@ impl LocomotionEnv {
                     mean_speed: d / (t * dt),
                     tracking_error_x: e.err_x / t,
                     tracking_error_xy: e.err_xy / t,
+                    tracking_error_yaw: e.err_yaw / t,
                     progress: e.progress,
                     commanded_distance: e.commanded,
                     work_pos: e.work_pos,

@@ -343,6 +343,7 @@ fn episode_cot_split_and_gait_symmetry() {
         mean_speed: 0.5,
         tracking_error_x: 0.1,
         tracking_error_xy: 0.1,
+        tracking_error_yaw: 0.0,
         progress: 9.8,
         commanded_distance: 20.0,
         work_pos: 300.0,

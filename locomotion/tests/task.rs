@@ -463,6 +463,17 @@ fn an_amp_run_trains_its_discriminator_checkpoints_it_and_resumes() {
     // Evaluation needs no clips: it runs under the task alone.
     let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None).unwrap();
     assert_eq!(r.episodes, 2);
+    // One fixed omnidirectional command (the walking check): every episode
+    // holds it, and the yaw-rate error is measured against its yaw rate.
+    let turn = [0.5, 0.0, 0.5];
+    let r = run::evaluate(&a, run::Protocol::Command(turn), 2, 1, 0, None).unwrap();
+    assert!(r.records.iter().all(|e| e.command == turn));
+    assert!(r.tracking_error_yaw > 0.0 && r.tracking_error_yaw.is_finite());
+    // The checkpoint reads as one, of the update it was written after.
+    let bytes = std::fs::read(run::RunDir::new(&a).checkpoint()).unwrap();
+    assert_eq!(run::checkpoint_update(&bytes).unwrap(), 4);
+    assert!(run::checkpoint_update(&bytes[..bytes.len() / 2]).is_err());
+    assert!(run::checkpoint_update(b"ck").is_err());
     for dir in [a, b, c, d] {
         let _ = std::fs::remove_dir_all(dir);
     }

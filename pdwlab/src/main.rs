@@ -372,6 +372,10 @@ enum EvalProtocol {
     OmniRandom,
     /// `--speed` with the training pushes, for push-recovery survival.
     PushRecovery,
+    /// The omnidirectional walking check: forward 1.0, backward 0.5, lateral
+    /// 0.5 m/s and turning 0.5 rad/s at 0.5 m/s, each against the walking
+    /// criteria (survival, tracking, symmetry).
+    OmniCheck,
 }
 
 #[derive(Subcommand)]
@@ -581,7 +585,11 @@ fn main() -> Result<()> {
             json,
             trace,
         } => with_threads(threads, || {
+            if let EvalProtocol::OmniCheck = protocol {
+                return run_cmd::omni_check(&run, episodes, threads, seed, json);
+            }
             let protocol = match protocol {
+                EvalProtocol::OmniCheck => unreachable!("handled above"),
                 EvalProtocol::FixedSpeed => locomotion::run::Protocol::FixedSpeed(speed),
                 EvalProtocol::ForwardPhase => locomotion::run::Protocol::ForwardPhase,
                 EvalProtocol::OmniRandom => locomotion::run::Protocol::OmniRandom,

@@ -74,6 +74,76 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
+/// The omnidirectional walking check ([`run::OMNI_CHECK`]): each command
+/// evaluated over `episodes` episodes, one line (or one JSON object) per
+/// command with whether it meets the walking criteria, then whether all do.
+pub fn omni_check(
+    dir: &Path,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    let mut rows = Vec::new();
+    let mut all = true;
+    for (name, c) in run::OMNI_CHECK {
+        let r = run::evaluate(
+            dir,
+            run::Protocol::Command(c),
+            episodes,
+            threads,
+            seed,
+            None,
+        )
+        .with_context(|| format!("evaluating {} under `{name}`", dir.display()))?;
+        let n = r.records.len().max(1) as f64;
+        let planar = r.records.iter().map(|e| e.tracking_error_xy).sum::<f64>() / n;
+        let symmetry = r.gait_symmetry.unwrap_or(0.0);
+        let walks = r.survival >= run::WALK_SURVIVAL
+            && planar < run::WALK_TRACKING
+            && (c[2] == 0.0 || r.tracking_error_yaw < run::WALK_TRACKING)
+            && symmetry >= run::WALK_SYMMETRY;
+        all &= walks;
+        rows.push(serde_json::json!({
+            "command": name, "v_x": c[0], "v_y": c[1], "yaw_rate": c[2],
+            "survival": r.survival, "tracking_error": planar,
+            "yaw_rate_error": r.tracking_error_yaw, "gait_symmetry": r.gait_symmetry,
+            "mean_speed": r.mean_speed, "stuck_rate": r.stuck_rate, "walks": walks,
+        }));
+        if !json {
+            println!(
+                "{name:>8} ({:+.1}, {:+.1}, {:+.1}): survival {:.2}, tracking error {:.3} m/s, yaw-rate error {:.3} rad/s, symmetry {}, speed {:.2} m/s — {}",
+                c[0],
+                c[1],
+                c[2],
+                r.survival,
+                planar,
+                r.tracking_error_yaw,
+                fmt_opt(r.gait_symmetry, 2),
+                r.mean_speed,
+                if walks { "walks" } else { "does not walk" }
+            );
+        }
+    }
+    if json {
+        println!("{}", serde_json::json!({ "commands": rows, "walks": all }));
+    } else {
+        println!(
+            "criteria: survival ≥ {}, tracking error < {} m/s (yaw rate < {} rad/s), symmetry ≥ {}: {}",
+            run::WALK_SURVIVAL,
+            run::WALK_TRACKING,
+            run::WALK_TRACKING,
+            run::WALK_SYMMETRY,
+            if all {
+                "met by every command"
+            } else {
+                "not met"
+            }
+        );
+    }
+    Ok(())
+}
+
 /// Evaluates a run at one forward speed and prints the summary.
 pub fn eval(
     dir: &Path,
