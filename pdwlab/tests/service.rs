@@ -739,7 +739,7 @@ fn call_with_lease(url: &str, token: &str, lease: &str, body: &[u8]) -> (u16, St
     let mut resp = agent()
         .put(url)
         .header("Authorization", &format!("Bearer {token}"))
-        .header("x-pdwlab-lease", lease)
+        .header(protocol::LEASE_HEADER, lease)
         .header("Content-Type", "application/octet-stream")
         .send(body)
         .expect("the server answers");

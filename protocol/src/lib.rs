@@ -253,6 +253,13 @@ pub struct EpisodeRow<R = serde_json::Value> {
     pub record: R,
 }
 
+/// The header a checkpoint transfer carries its lease in (the body is the
+/// file).
+pub const LEASE_HEADER: &str = "x-pdwlab-lease";
+
+/// The header a checkpoint download names its update in.
+pub const UPDATE_HEADER: &str = "x-pdwlab-update";
+
 /// The largest JSON body the server reads on its routes other than the
 /// checkpoint upload [bytes]; a worker sizes its episode batches under it.
 pub const MAX_JSON_BODY: usize = 2 * 1024 * 1024;

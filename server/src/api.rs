@@ -937,8 +937,7 @@ async fn add_episodes(
     Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
 }
 
-/// The lease of a checkpoint transfer travels in this header (the body is the file).
-pub const LEASE_HEADER: &str = "x-pdwlab-lease";
+use protocol::LEASE_HEADER;
 
 fn lease_header(headers: &HeaderMap) -> Result<String> {
     headers
@@ -996,7 +995,7 @@ async fn get_checkpoint(
         HeaderValue::from_static("application/octet-stream"),
     );
     if let Ok(v) = HeaderValue::from_str(&update.to_string()) {
-        resp.headers_mut().insert("x-pdwlab-update", v);
+        resp.headers_mut().insert(protocol::UPDATE_HEADER, v);
     }
     Ok(resp)
 }

@@ -187,7 +187,7 @@ impl Client {
             self.agent
                 .put(&url)
                 .header("Authorization", &auth)
-                .header("x-pdwlab-lease", lease)
+                .header(protocol::LEASE_HEADER, lease)
                 .header("Content-Type", "application/octet-stream")
                 .send(bytes)
         })?;
@@ -203,7 +203,7 @@ impl Client {
             self.agent
                 .get(&url)
                 .header("Authorization", &auth)
-                .header("x-pdwlab-lease", lease)
+                .header(protocol::LEASE_HEADER, lease)
                 .call()
         })?;
         if a.status >= 400 {
