@@ -560,10 +560,23 @@ pub struct Study {
     pub conditions: Vec<(String, Condition)>,
     /// Scales by name (`paper`, `laptop`, `smoke`).
     pub scales: BTreeMap<String, Scale>,
+    /// The tilt-isolating comparisons (Sec. V-C): pairs (flat condition,
+    /// tilted condition) that differ in the tilted-gravity field alone.
+    /// Empty: every such pair the conditions hold.
+    #[serde(default)]
+    pub tilt_pairs: Vec<(String, String)>,
 }
 
 /// The top-level keys of a study file.
-const STUDY_KEYS: &[&str] = &["name", "title", "seeds", "defaults", "condition", "scale"];
+const STUDY_KEYS: &[&str] = &[
+    "name",
+    "title",
+    "seeds",
+    "defaults",
+    "condition",
+    "scale",
+    "tilt_pairs",
+];
 
 fn spec_err(at: &str, key: &str, problem: impl Into<String>) -> LocoError {
     LocoError::Spec {
@@ -725,12 +738,44 @@ impl Study {
             s.validate(&at)?;
             scales.insert(id.clone(), s);
         }
+        let tilt_pairs: Vec<(String, String)> = match doc.get("tilt_pairs") {
+            Some(v) => Vec::<(String, String)>::deserialize(v.clone()).map_err(|e| {
+                spec_err(
+                    origin,
+                    "tilt_pairs",
+                    format!("must be [[flat, tilted], …]: {e}"),
+                )
+            })?,
+            None => Vec::new(),
+        };
+        for (i, (flat, tilted)) in tilt_pairs.iter().enumerate() {
+            let find = |id: &str| conditions.iter().find(|(c, _)| c == id).map(|(_, c)| c);
+            let key = format!("tilt_pairs[{i}]");
+            match (find(flat), find(tilted)) {
+                (Some(f), Some(t)) if !f.tilt && t.tilt => {}
+                (Some(_), Some(_)) => {
+                    return Err(spec_err(
+                        origin,
+                        &key,
+                        format!("`{flat}` must train without the tilt and `{tilted}` with it"),
+                    ));
+                }
+                _ => {
+                    return Err(spec_err(
+                        origin,
+                        &key,
+                        format!("`{flat}` and `{tilted}` must both be conditions of the study"),
+                    ));
+                }
+            }
+        }
         Ok(Study {
             name,
             title,
             seeds,
             conditions,
             scales,
+            tilt_pairs,
         })
     }
 

@@ -225,6 +225,26 @@ fn bad_study_files_name_the_file_the_key_and_the_problem() {
     assert!(e.contains("bad.toml") && e.contains("TOML"), "{e}");
     let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.A]"));
     assert!(e.contains("condition.A"), "{e}");
+    // Labels are printed by every export: no control characters.
+    let e = parse_err(&MINIMAL.replace("[condition.a]", "[condition.a]\nlabel = \"a\\u0000b\""));
+    assert!(
+        e.contains("label") && e.contains("control characters"),
+        "{e}"
+    );
+    // Tilt pairs name a flat and a tilted condition of the study.
+    let pairs = |p: &str| {
+        MINIMAL
+            .replace("seeds = [1]", &format!("seeds = [1]\ntilt_pairs = {p}"))
+            .replace("[condition.a]", "[condition.a]\n[condition.b]\ntilt = true")
+    };
+    assert!(Study::parse(&pairs(r#"[["a", "b"]]"#), "ok.toml").is_ok());
+    let e = parse_err(&pairs(r#"[["b", "a"]]"#));
+    assert!(
+        e.contains("tilt_pairs[0]") && e.contains("without the tilt"),
+        "{e}"
+    );
+    let e = parse_err(&pairs(r#"[["a", "c"]]"#));
+    assert!(e.contains("tilt_pairs[0]") && e.contains("`c`"), "{e}");
 }
 
 /// The error `--set set` gives, as the user reads it.

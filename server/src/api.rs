@@ -577,7 +577,8 @@ impl StudyRecords {
         } else {
             (store.study_episodes(id).await?, Vec::new())
         };
-        let conditions = store.study_definition(id).await?.conditions;
+        let definition = store.study_definition(id).await?;
+        let conditions = &definition.conditions;
         // θ_init [deg], 0 without the tilted-gravity field.
         let tilts = conditions
             .iter()
@@ -599,9 +600,10 @@ impl StudyRecords {
             .skip(1)
             .find(|(_, c)| c.tilt && c.velocity_band && c.positive_work)
             .map(|(cid, _)| cid.clone());
-        // The tilt-isolating pairs (Sec. V-C): a tilted condition and the one
-        // that is the same in everything but the tilted-gravity field.
-        let tilt_pairs = conditions
+        // The tilt-isolating pairs (Sec. V-C): those the study file names, or
+        // else each tilted condition with the one that is the same in
+        // everything but the tilted-gravity field.
+        let derived: Vec<(String, String)> = conditions
             .iter()
             .filter(|(_, c)| c.tilt)
             .filter_map(|(tid, t)| {
@@ -625,6 +627,11 @@ impl StudyRecords {
                     .map(|(fid, _)| (fid.clone(), tid.clone()))
             })
             .collect();
+        let tilt_pairs = if definition.tilt_pairs.is_empty() {
+            derived
+        } else {
+            definition.tilt_pairs.clone()
+        };
         let amp_rewards = conditions
             .iter()
             .filter(|(_, c)| c.amp)

@@ -626,7 +626,8 @@ fn build_table(
             Some(Table {
                 name: format!("{study}_cot_vs_baseline"),
                 caption: format!(
-                    "{study}: CoT reduction relative to {base_label} (paired over seeds; \
+                    "{study}: CoT reduction relative to {base_label} at fixed commanded \
+                     speeds (paired over seeds; \
                      one-sided paired t-test, H1: lower CoT; * p < 0.05, ** p < 0.01, \
                      *** p < 0.001); Δ CI: 95% BCa bootstrap interval of the mean CoT \
                      difference (condition − baseline) over episodes paired by seed and \
