@@ -204,6 +204,26 @@ impl axum::extract::FromRequestParts<Arc<AppState>> for SubmitToken {
     }
 }
 
+/// Read access, checked by an extractor: open on loopback, either token
+/// from elsewhere.
+struct ReadAccess;
+
+impl axum::extract::FromRequestParts<Arc<AppState>> for ReadAccess {
+    type Rejection = ServerError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &Arc<AppState>,
+    ) -> Result<Self> {
+        let peer = parts
+            .extensions
+            .get::<ConnectInfo<SocketAddr>>()
+            .map(|c| c.0)
+            .ok_or_else(|| ServerError::Unauthorized("no peer address".into()))?;
+        require_read(state, peer, &parts.headers).map(|()| ReadAccess)
+    }
+}
+
 /// Reads are open on loopback; from elsewhere they need either token.
 fn require_read(state: &AppState, peer: SocketAddr, headers: &HeaderMap) -> Result<()> {
     if peer.ip().is_loopback() {
@@ -436,11 +456,9 @@ struct StudiesQuery {
 
 async fn list_studies(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Query(q): Query<StudiesQuery>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let before = q
         .before
         .as_deref()
@@ -454,22 +472,18 @@ async fn list_studies(
 
 async fn get_study(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     Ok(axum::Json(s.store.study(id).await?).into_response())
 }
 
 async fn list_tables(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     s.store.study(id).await?;
     let list: Vec<_> = tables::TABLES
@@ -499,12 +513,10 @@ struct TableQuery {
 
 async fn get_table(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path((id, name)): Path<(String, String)>,
     Query(q): Query<TableQuery>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     let detail = s.store.study(id).await?;
     // The paper's names (appf1, omni, …) are accepted as well as ours.
@@ -663,11 +675,9 @@ impl StudyRecords {
 
 async fn list_figures(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     s.store.study(id).await?;
     let list: Vec<_> = figures::FIGURES
@@ -690,12 +700,10 @@ struct FigureQuery {
 
 async fn get_figure(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path((id, file)): Path<(String, String)>,
     Query(q): Query<FigureQuery>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("study", &id)?;
     let name = file.strip_suffix(".svg").unwrap_or(&file);
     if !figures::FIGURES.iter().any(|(n, _)| *n == name) {
@@ -764,11 +772,9 @@ fn page<T: serde::Serialize>(rows: &[T], limit: i64, cursor: Option<String>) -> 
 
 async fn list_runs(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Query(q): Query<RunsQuery>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let study = q
         .study
         .as_deref()
@@ -802,13 +808,7 @@ async fn list_runs(
     Ok(page(&runs, limit, next))
 }
 
-async fn get_run(
-    State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
+async fn get_run(State(s): Shared, _read: ReadAccess, Path(id): Path<String>) -> Result<Response> {
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.run(id).await?).into_response())
 }
@@ -833,22 +833,18 @@ async fn retry_run(
 
 async fn run_curve(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.curve(id).await?).into_response())
 }
 
 async fn run_episodes(
     State(s): Shared,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
-    headers: HeaderMap,
+    _read: ReadAccess,
     Path(id): Path<String>,
 ) -> Result<Response> {
-    require_read(&s, peer, &headers)?;
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.episodes(id).await?).into_response())
 }
