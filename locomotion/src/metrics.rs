@@ -86,10 +86,16 @@ impl EpisodeSummary {
     }
 
     /// Gait symmetry min(T̄_L, T̄_R) / max(T̄_L, T̄_R) (Sec. IV-D); None
-    /// when neither foot ever touched down.
+    /// when neither foot ever touched down, and when a foot never lifted
+    /// and came down again (one stance the whole episode): a robot that
+    /// stands has no gait, though its two stances are equally long.
+    /// (Summaries stored before the stance counts were kept have none, and
+    /// keep the ratio.)
     pub fn gait_symmetry(&self) -> Option<f64> {
         let [l, r] = self.stance_mean;
-        (l.max(r) > 0.0).then(|| l.min(r) / l.max(r))
+        let counted = self.stance_count != [0, 0];
+        let stepped = self.stance_count.iter().all(|&n| n >= 2);
+        (l.max(r) > 0.0 && (stepped || !counted)).then(|| l.min(r) / l.max(r))
     }
 
     /// Shares of positive work within the three sagittal groups [%]
@@ -267,6 +273,7 @@ mod tests {
             work_pos: 120.0,
             work_neg: 60.0,
             stance_mean: [0.4, 0.38],
+            stance_count: [25, 26],
             ..Default::default()
         }
     }
@@ -284,6 +291,31 @@ mod tests {
         let (pos, neg) = e.cot_split().unwrap();
         assert!((pos + neg - cot).abs() < 1e-12);
         assert!((e.mean_speed - 1.0).abs() < 0.01);
+    }
+
+    /// A robot that stands (each foot one stance of the whole episode) has
+    /// no gait symmetry; one that steps has the stance ratio.
+    #[test]
+    fn a_standing_robot_has_no_gait_symmetry() {
+        let walk = circle_episode();
+        assert!((walk.gait_symmetry().unwrap() - 0.95).abs() < 1e-12);
+        let stand = EpisodeSummary {
+            stance_mean: [20.0, 20.0],
+            stance_count: [1, 1],
+            ..walk.clone()
+        };
+        assert_eq!(stand.gait_symmetry(), None);
+        let hop = EpisodeSummary {
+            stance_count: [1, 30],
+            ..walk.clone()
+        };
+        assert_eq!(hop.gait_symmetry(), None, "one foot never stepped");
+        // Stored before stance counts existed: the ratio, as then.
+        let old = EpisodeSummary {
+            stance_count: [0, 0],
+            ..walk
+        };
+        assert!(old.gait_symmetry().is_some());
     }
 
     #[test]
@@ -383,6 +415,7 @@ mod tests {
             "phase",
             "positive_work_ratio",
             "progress",
+            "stance_count",
             "stance_mean",
             "step_events",
             "steps",

@@ -119,6 +119,10 @@ pub struct EpisodeSummary {
     /// runs of vertical ankle contact, those cut by the episode's ends included;
     /// 0 for a foot that never touched down.
     pub stance_mean: [f64; 2],
+    /// Stances per foot (left, right), those cut by the episode's ends
+    /// included: 1 for a foot that never lifted.
+    #[serde(default)]
+    pub stance_count: [u32; 2],
     /// Undiscounted return.
     pub episode_return: f64,
     /// Mean linear-velocity tracking kernel over the full episode length.
@@ -920,6 +924,7 @@ impl LocomotionEnv {
                         mean(e.stance_sum[0], e.stance_count[0]),
                         mean(e.stance_sum[1], e.stance_count[1]),
                     ],
+                    stance_count: e.stance_count,
                     episode_return: e.ret,
                     tracking_kernel: e.f1_sum / self.episode_steps as f64,
                     group_work_pos: e.group_work,

@@ -350,6 +350,7 @@ fn episode_cot_split_and_gait_symmetry() {
         work_neg: 200.0,
         step_events: 30,
         stance_mean: [0.4, 0.2],
+        stance_count: [20, 40],
         episode_return: 0.0,
         tracking_kernel: 0.9,
         group_work_pos: [20.0, 50.0, 130.0],
