@@ -169,8 +169,11 @@ impl RunSpec {
 }
 
 /// One line of the training log, and one row of a run's curve as the
-/// worker uploads it and the server stores it.
+/// worker uploads it and the server stores it. A field missing from a row
+/// (one logged before the field existed, or a client that sends only some)
+/// reads as its default; one of the wrong type is refused with its name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct UpdateLog {
     /// Updates done (1 after the first).
     pub update: u64,

@@ -904,7 +904,11 @@ async fn add_curve(
                 ));
             }
             serde_path_to_error::deserialize::<_, locomotion::run::UpdateLog>(r).map_err(|e| {
-                ServerError::invalid(format!("rows[{i}]"), format!("{}: {}", e.path(), e.inner()))
+                let problem = match e.path().to_string() {
+                    p if p == "." => e.inner().to_string(),
+                    p => format!("{p}: {}", e.inner()),
+                };
+                ServerError::invalid(format!("rows[{i}]"), problem)
             })
         })
         .collect::<Result<Vec<_>>>()?;
