@@ -137,8 +137,10 @@ pub struct EpisodeSummary {
     pub phase: PhaseBins,
 }
 
-/// What one PPO update's rollout did, for the training log.
+/// What one PPO update's rollout did, for the training log (fields missing
+/// from a stored row read as their defaults, as in `run::UpdateLog`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct RolloutStats {
     /// Environment steps.
     pub steps: u64,
