@@ -1934,8 +1934,8 @@ mod tests {
         let t = build("appd2", "forward", &labels, &inputs(&eps, Some("pdw"))).unwrap();
         let tex = t.to_latex();
         // ep() splits CoT 60/40 into CoT⁺/CoT⁻; the s.d. is on the next line;
-        // the tie at 2.0 m/s is bold twice.
-        assert!(tex.contains("Flat (baseline) & $0.3600$ & $0.2400$ & $\\mathbf{0.4200}$ & $0.2800$ \\\\\n & ${\\pm}0.0120$"), "{tex}");
+        // at 2.0 m/s the two conditions tie, so neither is bold.
+        assert!(tex.contains("Flat (baseline) & $0.3600$ & $0.2400$ & $0.4200$ & $0.2800$ \\\\\n & ${\\pm}0.0120$"), "{tex}");
         assert!(
             tex.contains("\\textbf{Slope + VB + PW} & $\\mathbf{0.3040}$ & $0.2027$ & -- & --"),
             "{tex}"
