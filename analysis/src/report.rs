@@ -294,10 +294,27 @@ impl Table {
                 .any(|r| matches!(r.get(i).map(Cell::inner), Some(Cell::MeanSd(_))))
     }
 
-    /// CSV: a header row, then one line per row; a mean ± s.d. column
-    /// becomes two, an empty cell is empty. Marks and LaTeX styles are not
-    /// data and are left out; CSV-only columns are in.
+    /// CSV: the caption as one `# ` comment line (it names the episodes a
+    /// table reads; `pandas.read_csv(f, comment="#")`), a header row, then
+    /// one line per row; a mean ± s.d. column becomes two, an empty cell is
+    /// empty. Marks and LaTeX styles are not data and are left out; CSV-only
+    /// columns are in.
     pub fn to_csv(&self) -> String {
+        let caption: String = self
+            .caption
+            .chars()
+            .map(|c| if c.is_control() { ' ' } else { c })
+            .collect();
+        let comment = if caption.trim().is_empty() {
+            String::new()
+        } else {
+            format!("# {}\n", caption.trim())
+        };
+        comment + &self.data_csv()
+    }
+
+    /// The CSV without its caption line.
+    pub fn data_csv(&self) -> String {
         let mut header = Vec::new();
         for (i, c) in self.columns.iter().enumerate() {
             if self.is_mean_sd(i) {
@@ -603,8 +620,15 @@ mod tests {
             .map(|h| vec![Cell::Text(h.to_string()), Cell::Number(1.0), Cell::Missing])
             .collect();
         t.columns.truncate(3);
+        t.caption = "two\nlines, \"quoted\"\r\u{0}".into();
         let csv_text = t.to_csv();
-        let mut r = csv::ReaderBuilder::new().from_reader(csv_text.as_bytes());
+        assert!(
+            csv_text.starts_with("# two lines, \"quoted\"\ncondition,"),
+            "{csv_text}"
+        );
+        let mut r = csv::ReaderBuilder::new()
+            .comment(Some(b'#'))
+            .from_reader(csv_text.as_bytes());
         let back: Vec<String> = r.records().map(|rec| rec.unwrap()[0].to_string()).collect();
         assert_eq!(back, HOSTILE.map(String::from), "{csv_text}");
         let tex = t.to_latex();
@@ -641,11 +665,19 @@ mod tests {
 
     #[test]
     fn csv_splits_mean_and_sd_and_quotes_commas() {
-        let csv = table().to_csv();
+        let csv = table().data_csv();
         let mut t = table();
         t.rows.remove(0);
         // The header does not depend on whether any cell had a value.
-        assert!(t.to_csv().starts_with("condition,seeds,cot_mean,cot_sd\n"));
+        assert!(
+            t.data_csv()
+                .starts_with("condition,seeds,cot_mean,cot_sd\n")
+        );
+        // The caption leads as one comment line.
+        assert!(
+            t.to_csv()
+                .starts_with("# CoT & tracking, 5 seeds\ncondition,seeds,cot_mean,cot_sd\n")
+        );
         assert_eq!(
             csv,
             "condition,seeds,cot_mean,cot_sd\n\
@@ -839,7 +871,7 @@ mod tests {
         assert_eq!(format!("{}\n", tabular(&t.to_latex())), golden);
         // The CSV keeps the s.d.s and the p-values behind the stars, and
         // the summary row's percentages.
-        let csv = t.to_csv();
+        let csv = t.data_csv();
         let mut lines = csv.lines();
         assert_eq!(
             lines.next(),

@@ -22,6 +22,8 @@ impl CsvTable {
         };
         let mut r = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
+            // Exported tables open with a `# caption` line.
+            .comment(Some(b'#'))
             .from_path(path)
             .map_err(|e| err(e.to_string()))?;
         let headers: Vec<String> = r

@@ -147,13 +147,18 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
     )
     .1;
     let lines: Vec<&str> = csv.lines().collect();
+    // The caption (naming the episodes) as a comment, then the header.
     assert!(
-        lines[0].starts_with("condition,speed,seeds,survival_mean,survival_sd"),
+        lines[0].starts_with("# ") && lines[0].contains("fixed commanded speeds"),
+        "{csv}"
+    );
+    assert!(
+        lines[1].starts_with("condition,speed,seeds,survival_mean,survival_sd"),
         "{csv}"
     );
     // Two conditions × two speeds, each over both seeds.
-    assert_eq!(lines.len(), 5, "{csv}");
-    assert!(lines[1].starts_with("Flat (baseline),0.500,2,"), "{csv}");
+    assert_eq!(lines.len(), 6, "{csv}");
+    assert!(lines[2].starts_with("Flat (baseline),0.500,2,"), "{csv}");
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -185,8 +190,9 @@ fn the_omni_2x2_study_trains_its_amp_conditions_and_fills_the_factorial_table() 
     )
     .1;
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 6, "{csv}");
-    for line in &lines[1..] {
+    assert_eq!(lines.len(), 7, "{csv}");
+    assert!(lines[0].contains("forward-class episodes"), "{csv}");
+    for line in &lines[2..] {
         let cells: Vec<&str> = line.split(',').collect();
         assert!(
             cells[1..].iter().all(|c| c.parse::<f64>().is_ok()),

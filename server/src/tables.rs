@@ -1852,7 +1852,7 @@ mod tests {
         assert_eq!(r[9], Cell::Number(want.low), "{r:?}");
         assert_eq!(r[10], Cell::Number(want.high));
         assert!(want.low < want.estimate && want.estimate < want.high && want.high < 0.0);
-        assert!(t.to_csv().starts_with(
+        assert!(t.data_csv().starts_with(
             "condition,speed,pairs,baseline_cot_mean,baseline_cot_sd,cot_mean,cot_sd,\
              reduction_pct,t,p,significance,diff_ci_low,diff_ci_high\n"
         ));
@@ -1941,7 +1941,7 @@ mod tests {
             "{tex}"
         );
         assert!(
-            t.to_csv()
+            t.data_csv()
                 .starts_with("condition,cot_pos_1.0_mean,cot_pos_1.0_sd,cot_neg_1.0_mean")
         );
     }
@@ -2275,7 +2275,7 @@ mod tests {
         assert_eq!(t.rows[1][5], Cell::Missing);
         assert_eq!(t.rows[1][7], Cell::Text("1/2".into()));
         assert!(
-            t.to_csv()
+            t.data_csv()
                 .starts_with("condition,theta_init,seeds,work_pos_per_m_mean")
         );
     }
