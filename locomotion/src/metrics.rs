@@ -8,6 +8,11 @@ use serde::{Deserialize, Serialize};
 use crate::command::{self, MOVING_SPEED};
 use crate::task::{COT_MASS, EpisodeSummary, G};
 
+/// The commanded-direction classes of App. F (forward, backward, lateral,
+/// walk_turn; spin and stand excluded), defined with the command sampler
+/// whose sectors they mirror and used here for each record's `direction`.
+pub use crate::command::{DIRECTION_BINS, direction_bin};
+
 /// Episodes that travel less than this [m] have no CoT (Sec. IV-D: "the
 /// ratio diverges as d approaches zero"); with a moving command they are
 /// stuck instead ([`EpisodeSummary::stuck`]).
