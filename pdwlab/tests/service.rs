@@ -965,6 +965,37 @@ fn a_stalled_request_is_cut_off_at_its_deadline() {
     let _ = std::fs::remove_dir_all(&data);
 }
 
+/// A client that stops halfway through its headers is cut off too (the
+/// header-read timeout: the request deadline, at most 30 s).
+#[test]
+fn a_client_stalled_in_its_headers_is_cut_off() {
+    use std::io::{Read, Write};
+    let data = temp_dir("stall-headers");
+    let s = Server::start_with(
+        &data,
+        60,
+        "127.0.0.1:0",
+        &["--request-timeout-seconds", "1"],
+    );
+    let mut conn = std::net::TcpStream::connect(s.addr()).unwrap();
+    conn.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    write!(conn, "GET /api/health HTTP/1.1\r\nHost: x\r\nX-Slow: ").unwrap();
+    let started = std::time::Instant::now();
+    let mut answer = Vec::new();
+    let _ = conn.read_to_end(&mut answer);
+    let waited = started.elapsed();
+    assert!(
+        waited < Duration::from_secs(10),
+        "the connection stayed open {waited:?}"
+    );
+    assert_eq!(
+        call("get", &format!("{}/api/health", s.url), None, None).0,
+        200
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
 /// A submission resent under its Idempotency-Key creates nothing more, and
 /// list routes answer pages with the next page's cursor.
 #[test]

@@ -111,6 +111,71 @@ pub struct Bound {
     pub serving: std::pin::Pin<Box<dyn Future<Output = Result<()>> + Send>>,
 }
 
+/// Accepts connections until `shutdown`, then lets the open ones finish.
+/// `axum::serve` sets no header-read timeout (hyper's needs a timer), so a
+/// client that sends half its headers would hold its connection for ever;
+/// this loop is `axum::serve` with that timeout.
+async fn serve_connections(
+    listener: tokio::net::TcpListener,
+    router: axum::Router,
+    header_timeout: Duration,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    let mut builder = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
+    builder
+        .http1()
+        .timer(TokioTimer::new())
+        .header_read_timeout(header_timeout);
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let mut open = tokio::task::JoinSet::new();
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(a) => a,
+                Err(e) => {
+                    // Out of file descriptors and the like: wait, go on.
+                    tracing::warn!("accept: {e}");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+            },
+            _ = &mut shutdown => break,
+        };
+        // Reap the connections that have ended.
+        while open.try_join_next().is_some() {}
+        let service = hyper_util::service::TowerToHyperService::new(
+            router
+                .clone()
+                .layer(axum::Extension(axum::extract::ConnectInfo(peer))),
+        );
+        let builder = builder.clone();
+        let mut stop = stop_rx.clone();
+        open.spawn(async move {
+            let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+            let mut conn = std::pin::pin!(conn);
+            tokio::select! {
+                r = conn.as_mut() => {
+                    if let Err(e) = r {
+                        tracing::debug!("connection from {peer}: {e}");
+                    }
+                    return;
+                }
+                _ = stop.changed() => {}
+            }
+            // Shutting down: the request in flight is answered, then the
+            // connection closes.
+            conn.as_mut().graceful_shutdown();
+            if let Err(e) = conn.await {
+                tracing::debug!("connection from {peer}: {e}");
+            }
+        });
+    }
+    let _ = stop_tx.send(true);
+    while open.join_next().await.is_some() {}
+}
+
 /// Opens the store, binds the address and returns the serving future.
 pub async fn bind(
     config: ServerConfig,
@@ -149,14 +214,14 @@ pub async fn bind(
             }
         })
     };
-    let app = api::router(state).into_make_service_with_connect_info::<SocketAddr>();
+    // A client that stalls while sending its headers is cut off after this
+    // (the request deadline covers the body and the handler).
+    let header_timeout = Duration::from_secs(config.request_timeout_seconds.clamp(1, 30));
+    let router = api::router(state);
     let serving = Box::pin(async move {
-        let out = axum::serve(listener, app)
-            .with_graceful_shutdown(shutdown)
-            .await
-            .map_err(|e| ServerError::io(Path::new("(server)"), e));
+        serve_connections(listener, router, header_timeout, shutdown).await;
         sweeper.abort();
-        out
+        Ok(())
     });
     Ok(Bound {
         addr,
