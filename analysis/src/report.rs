@@ -210,6 +210,15 @@ pub struct Table {
     pub rules: Vec<usize>,
 }
 
+/// `s` with each control character (a NUL, a line break) as a space: the
+/// form user text takes where a format has no place for them (a CSV
+/// comment line, SVG text).
+pub fn without_control_chars(s: &str) -> String {
+    s.chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect()
+}
+
 /// A CSV field (RFC 4180): quoted when it holds a separator, a quote or a
 /// line break of either kind (a bare carriage return ends a record for
 /// Python's csv and pandas).
@@ -300,11 +309,7 @@ impl Table {
     /// empty. Marks and LaTeX styles are not data and are left out; CSV-only
     /// columns are in.
     pub fn to_csv(&self) -> String {
-        let caption: String = self
-            .caption
-            .chars()
-            .map(|c| if c.is_control() { ' ' } else { c })
-            .collect();
+        let caption = without_control_chars(&self.caption);
         let comment = if caption.trim().is_empty() {
             String::new()
         } else {

@@ -389,40 +389,31 @@ impl Scale {
         sim::Model::resolve(&robot)
             .and_then(|model| engine.check(&model))
             .map_err(engine_err)?;
-        for (k, v) in [
-            ("envs", self.envs as u64),
-            ("updates", self.updates),
-            ("steps_per_env", self.steps_per_env as u64),
-            ("epochs", self.epochs as u64),
-            ("minibatches", self.minibatches as u64),
-            ("history", self.history as u64),
-            ("checkpoint_every", self.checkpoint_every),
-            ("lstm_hidden", self.lstm_hidden as u64),
-            ("eval_episodes", self.eval_episodes as u64),
-            ("amp_batch", self.amp_batch as u64),
-            ("amp_replay", self.amp_replay as u64),
-        ] {
-            if v == 0 {
-                return Err(bad(k, "must be at least 1".into()));
-            }
+        // Every size: (key, value, whether 0 is allowed: 0 switches an
+        // evaluation protocol off). Each is at least 1 where 0 is not
+        // allowed, and at most its limit; every lower bound is checked
+        // before any upper one.
+        let sizes = [
+            ("envs", self.envs as u64, false),
+            ("updates", self.updates, false),
+            ("steps_per_env", self.steps_per_env as u64, false),
+            ("epochs", self.epochs as u64, false),
+            ("minibatches", self.minibatches as u64, false),
+            ("history", self.history as u64, false),
+            ("checkpoint_every", self.checkpoint_every, false),
+            ("lstm_hidden", self.lstm_hidden as u64, false),
+            ("eval_episodes", self.eval_episodes as u64, false),
+            ("phase_episodes", self.phase_episodes as u64, true),
+            ("omni_episodes", self.omni_episodes as u64, true),
+            ("push_episodes", self.push_episodes as u64, true),
+            ("amp_batch", self.amp_batch as u64, false),
+            ("amp_replay", self.amp_replay as u64, false),
+            ("amp_steps", self.amp_steps as u64, true),
+        ];
+        if let Some((k, ..)) = sizes.iter().find(|(_, v, zero_ok)| *v == 0 && !zero_ok) {
+            return Err(bad(k, "must be at least 1".into()));
         }
-        for (k, v) in [
-            ("envs", self.envs as u64),
-            ("updates", self.updates),
-            ("steps_per_env", self.steps_per_env as u64),
-            ("epochs", self.epochs as u64),
-            ("minibatches", self.minibatches as u64),
-            ("history", self.history as u64),
-            ("checkpoint_every", self.checkpoint_every),
-            ("lstm_hidden", self.lstm_hidden as u64),
-            ("eval_episodes", self.eval_episodes as u64),
-            ("phase_episodes", self.phase_episodes as u64),
-            ("omni_episodes", self.omni_episodes as u64),
-            ("push_episodes", self.push_episodes as u64),
-            ("amp_batch", self.amp_batch as u64),
-            ("amp_replay", self.amp_replay as u64),
-            ("amp_steps", self.amp_steps as u64),
-        ] {
+        for (k, v, _) in sizes {
             let max = scale_limit(k);
             if v > max {
                 return Err(bad(k, format!("must be at most {max}, got {v}")));

@@ -925,12 +925,13 @@ fn every_refusal_is_a_json_error() {
     let _ = std::fs::remove_dir_all(&data);
 }
 
-/// A client that stops halfway through its body is answered 408 (JSON) at
-/// the request deadline and its connection closed.
-#[test]
-fn a_stalled_request_is_cut_off_at_its_deadline() {
+/// Sends `partial` (a request that stops halfway) to a server started with
+/// a 1 s request deadline, and reads until the server closes the
+/// connection: (what it answered, how long that took). Also checks that the
+/// server still answers others.
+fn stall(name: &str, partial: impl Fn(&Server) -> String) -> (String, Duration) {
     use std::io::{Read, Write};
-    let data = temp_dir("stall");
+    let data = temp_dir(name);
     let s = Server::start_with(
         &data,
         60,
@@ -940,60 +941,50 @@ fn a_stalled_request_is_cut_off_at_its_deadline() {
     let mut conn = std::net::TcpStream::connect(s.addr()).unwrap();
     conn.set_read_timeout(Some(Duration::from_secs(20)))
         .unwrap();
-    let token = s.token("submit");
-    write!(
-        conn,
-        "POST /api/studies HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {token}\r\n\
-         Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{{\"defin"
-    )
-    .unwrap();
+    conn.write_all(partial(&s).as_bytes()).unwrap();
     let started = std::time::Instant::now();
-    let mut answer = String::new();
-    let _ = conn.read_to_string(&mut answer);
+    let mut answer = Vec::new();
+    let _ = conn.read_to_end(&mut answer);
     let waited = started.elapsed();
+    assert_eq!(
+        call("get", &format!("{}/api/health", s.url), None, None).0,
+        200,
+        "the server still answers others"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+    (String::from_utf8_lossy(&answer).into_owned(), waited)
+}
+
+/// A client that stops halfway through its body is answered 408 (JSON) at
+/// the request deadline and its connection closed.
+#[test]
+fn a_stalled_request_is_cut_off_at_its_deadline() {
+    let (answer, waited) = stall("stall", |s| {
+        format!(
+            "POST /api/studies HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {}\r\n\
+             Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{{\"defin",
+            s.token("submit")
+        )
+    });
     assert!(answer.starts_with("HTTP/1.1 408"), "{answer:?}");
     assert!(answer.contains("\"error\""), "{answer}");
     assert!(
         waited < Duration::from_secs(10),
         "answered after {waited:?}"
     );
-    // The server is still answering others.
-    assert_eq!(
-        call("get", &format!("{}/api/health", s.url), None, None).0,
-        200
-    );
-    let _ = std::fs::remove_dir_all(&data);
 }
 
 /// A client that stops halfway through its headers is cut off too (the
 /// header-read timeout: the request deadline, at most 30 s).
 #[test]
 fn a_client_stalled_in_its_headers_is_cut_off() {
-    use std::io::{Read, Write};
-    let data = temp_dir("stall-headers");
-    let s = Server::start_with(
-        &data,
-        60,
-        "127.0.0.1:0",
-        &["--request-timeout-seconds", "1"],
-    );
-    let mut conn = std::net::TcpStream::connect(s.addr()).unwrap();
-    conn.set_read_timeout(Some(Duration::from_secs(20)))
-        .unwrap();
-    write!(conn, "GET /api/health HTTP/1.1\r\nHost: x\r\nX-Slow: ").unwrap();
-    let started = std::time::Instant::now();
-    let mut answer = Vec::new();
-    let _ = conn.read_to_end(&mut answer);
-    let waited = started.elapsed();
+    let (_, waited) = stall("stall-headers", |_| {
+        "GET /api/health HTTP/1.1\r\nHost: x\r\nX-Slow: ".to_string()
+    });
     assert!(
         waited < Duration::from_secs(10),
         "the connection stayed open {waited:?}"
     );
-    assert_eq!(
-        call("get", &format!("{}/api/health", s.url), None, None).0,
-        200
-    );
-    let _ = std::fs::remove_dir_all(&data);
 }
 
 /// A submission resent under its Idempotency-Key creates nothing more, and

@@ -67,12 +67,14 @@ pub(crate) fn read_meta_and_tensors(path: &Path) -> Result<(Meta, HashMap<String
 /// its blob (a server checks an upload with it before it becomes a run's
 /// resume point).
 pub fn update_of(bytes: &[u8]) -> Result<u64> {
-    let mut t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+    // The header is checked against the whole buffer; of the tensors only
+    // the metadata is read (a paper-scale checkpoint is tens of MB).
+    let t = candle_core::safetensors::SliceSafetensors::new(bytes)
         .map_err(|e| RlError::Checkpoint(format!("not a safetensors file: {e}")))?;
-    let meta_bytes = t
-        .remove("__meta__")
-        .ok_or_else(|| RlError::Checkpoint("missing tensor `__meta__`".into()))?
-        .to_vec1::<u8>()?;
+    if t.get("__meta__").is_err() {
+        return Err(RlError::Checkpoint("missing tensor `__meta__`".into()));
+    }
+    let meta_bytes = t.load("__meta__", &Device::Cpu)?.to_vec1::<u8>()?;
     let meta: Meta = serde_json::from_slice(&meta_bytes)
         .map_err(|e| RlError::Checkpoint(format!("`__meta__`: {e}")))?;
     if meta.format != FORMAT {
@@ -81,7 +83,7 @@ pub fn update_of(bytes: &[u8]) -> Result<u64> {
             meta.format
         )));
     }
-    if !t.contains_key("__blob__") {
+    if t.get("__blob__").is_err() {
         return Err(RlError::Checkpoint("missing tensor `__blob__`".into()));
     }
     Ok(meta.update)

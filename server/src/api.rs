@@ -337,11 +337,14 @@ async fn create_study(
 ) -> Result<Response> {
     let key = match headers.get(IDEMPOTENCY_HEADER) {
         None => None,
+        // The rule of every other printed name (no control characters, at
+        // most 200 characters), and not empty.
         Some(v) => {
-            let k =
-                v.to_str().ok().map(str::trim).filter(|k| {
-                    !k.is_empty() && k.len() <= 200 && !k.chars().any(char::is_control)
-                });
+            let k = v
+                .to_str()
+                .ok()
+                .map(str::trim)
+                .filter(|k| !k.is_empty() && locomotion::spec::check_text(k).is_ok());
             Some(k.ok_or_else(|| {
                 ServerError::invalid("Idempotency-Key", "must be 1 to 200 printable characters")
             })?)
@@ -421,11 +424,15 @@ async fn create_study(
             format!("must be between 1 and 100, got {max_attempts}"),
         ));
     }
-    use sha2::Digest;
-    let request_sha256: String = sha2::Sha256::digest(&body)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    // Only a keyed submission needs its body's digest.
+    let idempotency = key.map(|k| {
+        use sha2::Digest;
+        let sha: String = sha2::Sha256::digest(&body)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        (k.to_string(), sha)
+    });
     let (out, created) = s
         .store
         .create_study(NewStudy {
@@ -437,7 +444,7 @@ async fn create_study(
             conditions,
             overrides: sub.set,
             max_attempts,
-            idempotency: key.map(|k| (k.to_string(), request_sha256)),
+            idempotency,
         })
         .await?;
     if !created {

@@ -115,13 +115,7 @@ pub fn render(
     // older ones are drawn with spaces instead. Plotters escapes the rest.
     let labels: Vec<(String, String)> = labels
         .iter()
-        .map(|(id, l)| {
-            let l = l
-                .chars()
-                .map(|c| if c.is_control() { ' ' } else { c })
-                .collect();
-            (id.clone(), l)
-        })
+        .map(|(id, l)| (id.clone(), analysis::report::without_control_chars(l)))
         .collect();
     let labels = labels.as_slice();
     Some(match name {

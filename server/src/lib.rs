@@ -145,11 +145,17 @@ async fn serve_connections(
         };
         // Reap the connections that have ended.
         while open.try_join_next().is_some() {}
-        let service = hyper_util::service::TowerToHyperService::new(
-            router
-                .clone()
-                .layer(axum::Extension(axum::extract::ConnectInfo(peer))),
-        );
+        // The peer's address as `axum::serve` gives it to `ConnectInfo`:
+        // an extension of each request.
+        let service =
+            hyper_util::service::TowerToHyperService::new(tower::ServiceExt::map_request(
+                router.clone(),
+                move |mut req: hyper::Request<hyper::body::Incoming>| {
+                    req.extensions_mut()
+                        .insert(axum::extract::ConnectInfo(peer));
+                    req
+                },
+            ));
         let builder = builder.clone();
         let mut stop = stop_rx.clone();
         open.spawn(async move {

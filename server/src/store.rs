@@ -420,7 +420,6 @@ impl Store {
         })
     }
 
-    /// Every study, newest first.
     /// Studies, newest first: at most `limit`, older than `before` when given.
     pub async fn studies(&self, before: Option<i64>, limit: i64) -> Result<Vec<StudyInfo>> {
         let rows = sqlx::query(

@@ -2426,23 +2426,32 @@ mod tests {
         assert_eq!(t.rows[4][3], Cell::Count(3));
     }
 
+    /// Condition labels and 2 × 2 factors, as `build` takes them.
+    type Design = (Vec<(String, String)>, BTreeMap<String, (bool, bool)>);
+
+    /// The 2 × 2 design's labels and factors (curriculum, AMP).
+    fn two_by_two() -> Design {
+        let cells = [
+            ("base", "Baseline", (false, false)),
+            ("ours", "Ours", (true, false)),
+            ("base-amp", "Baseline + AMP", (false, true)),
+            ("ours-amp", "Ours + AMP", (true, true)),
+        ];
+        (
+            cells
+                .iter()
+                .map(|(id, l, _)| (id.to_string(), l.to_string()))
+                .collect(),
+            cells
+                .iter()
+                .map(|(id, _, f)| (id.to_string(), *f))
+                .collect(),
+        )
+    }
+
     #[test]
     fn factorial_places_conditions_by_their_factors_and_decomposes_per_seed() {
-        let labels: Vec<(String, String)> = [
-            ("base", "Baseline"),
-            ("ours", "Ours"),
-            ("base-amp", "Baseline + AMP"),
-            ("ours-amp", "Ours + AMP"),
-        ]
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-        let factors = BTreeMap::from([
-            ("base".to_string(), (false, false)),
-            ("ours".to_string(), (true, false)),
-            ("base-amp".to_string(), (false, true)),
-            ("ours-amp".to_string(), (true, true)),
-        ]);
+        let (labels, factors) = two_by_two();
         // Per seed the baseline CoT, then −4 % (curriculum), −10 % (AMP) and
         // −17 % (both): additive −14 %, interaction −3 %, in every seed.
         let mut eps = Vec::new();
@@ -2494,21 +2503,7 @@ mod tests {
     /// numbers.
     #[test]
     fn omni_tables_read_the_forward_class_of_the_random_commands() {
-        let labels: Vec<(String, String)> = [
-            ("base", "Baseline"),
-            ("ours", "Ours"),
-            ("base-amp", "Baseline + AMP"),
-            ("ours-amp", "Ours + AMP"),
-        ]
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-        let factors = BTreeMap::from([
-            ("base".to_string(), (false, false)),
-            ("ours".to_string(), (true, false)),
-            ("base-amp".to_string(), (false, true)),
-            ("ours-amp".to_string(), (true, true)),
-        ]);
+        let (labels, factors) = two_by_two();
         let mut eps = Vec::new();
         for (seed, base) in [(1, 0.60), (2, 0.55), (3, 0.65)] {
             for (c, f, shares) in [

@@ -307,16 +307,16 @@ fn train_and_evaluate(
             // The checkpoint is final; the next attempt only re-evaluates.
             return Ok(Attempt::Stopped);
         }
-        let report = run::evaluate(dir, protocol, episodes, config.threads, spec.seed, None)?;
-        let rows: Vec<EpisodeRow<EpisodeRecord>> = report
-            .records
-            .iter()
+        let mut report = run::evaluate(dir, protocol, episodes, config.threads, spec.seed, None)?;
+        // The summaries become the records (their stride bins are the bulk).
+        let rows: Vec<EpisodeRow<EpisodeRecord>> = std::mem::take(&mut report.records)
+            .into_iter()
             .enumerate()
             .map(|(i, e)| EpisodeRow {
                 protocol: protocol.name().into(),
                 speed: protocol.speed(),
                 episode: i as i64,
-                record: EpisodeRecord::new(e.clone(), sagittal),
+                record: EpisodeRecord::new(e, sagittal),
             })
             .collect();
         // Half the server's body limit leaves room for the envelope and for
