@@ -412,6 +412,7 @@ pub fn train(
         }
         let done = trainer.updates();
         env.set_progress(schedule.k_at(done, total));
+        trainer.set_kl_scale(spec.scale.kl_scale_at(done, total));
         let (k, _, sigma, theta) = env.progress();
         let stats = trainer.update(&mut env)?;
         let amp = env.update_prior()?;

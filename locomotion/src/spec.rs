@@ -205,6 +205,12 @@ settings! {
         normalize_obs: bool = false,
         /// PPO entropy coefficient (tab:impl_ppo: 0.01).
         entropy_coef: f64 = 0.01,
+        /// Not in the paper (0, off): over this last fraction of the
+        /// updates the adaptive learning rate's KL target (0.01) shrinks
+        /// linearly to zero, so that the policy settles before it is
+        /// evaluated. At 15,000 updates the KL rule settles it by itself;
+        /// a short run stops while the policy still moves.
+        settle_fraction: f64 = 0.0,
         /// Left–right symmetry in the PPO update, not in the paper
         /// (`locomotion::symmetry`): every minibatch also holds the mirrored
         /// samples (rsl_rl's data augmentation). Feed-forward policies only.
@@ -368,6 +374,20 @@ pub const MAX_LAYER_WIDTH: usize = 4_096;
 pub const MAX_EPISODE_SECONDS: f64 = 3_600.0;
 
 impl Scale {
+    /// The factor of the KL target for the update after `done` of `total`
+    /// (`settle_fraction`): 1 until the last fraction begins, then falling
+    /// linearly, (total − done) / (fraction · total), to 1 / (fraction · total)
+    /// for the last update.
+    pub fn kl_scale_at(&self, done: u64, total: u64) -> f64 {
+        let window = self.settle_fraction * total as f64;
+        let left = total.saturating_sub(done) as f64;
+        if window <= 0.0 || left >= window {
+            1.0
+        } else {
+            left / window
+        }
+    }
+
     /// Checks ranges; `at` names the table.
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
         let bad = |key: &str, problem: String| spec_err(at, key, problem);
@@ -476,6 +496,12 @@ impl Scale {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(bad(k, format!("must be a finite number ≥ 0, got {v}")));
             }
+        }
+        if !(0.0..1.0).contains(&self.settle_fraction) {
+            return Err(bad(
+                "settle_fraction",
+                format!("must lie in [0, 1), got {}", self.settle_fraction),
+            ));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(bad(

@@ -282,6 +282,22 @@ fn overrides_set_condition_and_scale_fields_and_reject_unknown_keys() {
 }
 
 #[test]
+fn the_settle_fraction_shrinks_the_kl_target_over_the_last_updates() {
+    let mut s = Scale::default();
+    assert_eq!(s.kl_scale_at(0, 100), 1.0, "off by default");
+    assert_eq!(s.kl_scale_at(99, 100), 1.0);
+    s.settle_fraction = 0.25;
+    // Updates 1–75 keep the target; 76–100 shrink it: 25/25 … 1/25.
+    assert_eq!(s.kl_scale_at(74, 100), 1.0);
+    assert_eq!(s.kl_scale_at(75, 100), 1.0);
+    assert_eq!(s.kl_scale_at(80, 100), 0.8);
+    assert_eq!(s.kl_scale_at(99, 100), 0.04);
+    let mut c = Condition::default();
+    let e = override_err(&mut c, &mut s, "settle_fraction=1");
+    assert!(e.contains("settle_fraction") && e.contains("[0, 1)"), "{e}");
+}
+
+#[test]
 fn the_scale_picks_the_engine_and_rejects_one_the_robot_cannot_use() {
     let (mut c, mut s) = (Condition::default(), Scale::default());
     assert_eq!(s.robot, "g1_29dof");

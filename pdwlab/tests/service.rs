@@ -229,10 +229,20 @@ fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
     assert_eq!(at_kill["status"], "running", "{at_kill}");
     let checkpoint = at_kill["checkpoint_update"].as_i64().unwrap();
     assert!((checkpoint as u64) < updates, "{at_kill}");
-    wait_until(
+    // The lease is 2 s and the sweep runs every 0.5 s; the limit is wide
+    // for a loaded machine, and a failure prints what the run and the
+    // killed worker said.
+    wait_until_or(
         "the lapsed lease to requeue the run",
-        Duration::from_secs(20),
+        Duration::from_secs(60),
         || get_json(&format!("{}/api/runs/{run}", s.url))["status"] == "queued",
+        || {
+            format!(
+                "the run: {}\nthe killed worker's log:\n{}",
+                get_json(&format!("{}/api/runs/{run}", s.url)),
+                log_tail(&data.join("w1.log"), 30)
+            )
+        },
     );
     reaper
         .0

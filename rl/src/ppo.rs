@@ -293,6 +293,9 @@ pub struct Trainer {
     pub(crate) episode_returns: VecDeque<f32>,
     /// The environment's mirror, when the config asks for symmetry.
     pub(crate) mirror: Option<Mirror>,
+    /// Multiplier of `desired_kl` for the next update, set by the caller's
+    /// schedule (1 unless it anneals); not saved: the schedule recomputes it.
+    pub(crate) kl_scale: f64,
 }
 
 fn tensor(data: &[f32], shape: &[usize], dtype: DType, dev: &Device) -> Result<Tensor> {
@@ -377,6 +380,7 @@ impl Trainer {
             update: 0,
             episode_returns: VecDeque::new(),
             mirror,
+            kl_scale: 1.0,
         })
     }
 
@@ -388,6 +392,14 @@ impl Trainer {
     /// Updates done so far.
     pub fn updates(&self) -> u64 {
         self.update
+    }
+
+    /// Scales the adaptive learning rate's KL target for the updates that
+    /// follow (`factor` in [0, 1]; 1 is the configured target). A target
+    /// that shrinks to zero lets the policy settle: the rule then lowers the
+    /// learning rate by 1.5× per minibatch, to its floor of 1e-5.
+    pub fn set_kl_scale(&mut self, factor: f64) {
+        self.kl_scale = factor.clamp(0.0, 1.0);
     }
 
     /// The current learning rate.
@@ -863,7 +875,7 @@ impl Trainer {
                     });
                 }
                 // rsl_rl's adaptive rule, checked every minibatch before the step.
-                if let Some(target) = self.config.desired_kl {
+                if let Some(target) = self.config.desired_kl.map(|t| t * self.kl_scale) {
                     if loss.kl > 2.0 * target {
                         self.adam.lr = (self.adam.lr / 1.5).max(1e-5);
                     } else if loss.kl < target / 2.0 && loss.kl > 0.0 {

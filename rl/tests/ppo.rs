@@ -149,6 +149,33 @@ fn same_seed_same_training_different_seed_differs() {
 }
 
 #[test]
+fn a_shrinking_kl_target_settles_the_learning_rate() {
+    let run = |scale: Option<f64>| {
+        let mut env = Pendulum::new(4, 2, true);
+        let mut t = Trainer::new(tiny(Arch::Mlp { hidden: vec![8] }), &env, 3, DType::F32).unwrap();
+        let mut rates = Vec::new();
+        for _ in 0..4 {
+            if let Some(f) = scale {
+                t.set_kl_scale(f);
+            }
+            rates.push(t.update(&mut env).unwrap().learning_rate);
+        }
+        (rates, weights(&t))
+    };
+    // A factor of 1 is the configured target: training is unchanged.
+    let (plain, plain_weights) = run(None);
+    let (one, one_weights) = run(Some(1.0));
+    assert_eq!(plain, one);
+    assert_eq!(plain_weights, one_weights);
+    // A target of zero: every minibatch after the first of an update sees
+    // a KL above it, so the rate falls by 1.5× each time, to the floor.
+    let (zero, _) = run(Some(0.0));
+    assert!(zero.windows(2).all(|w| w[1] < w[0]), "{zero:?}");
+    assert!(zero[3] < 1e-3 / 1.5f64.powi(6), "{zero:?}");
+    assert!(zero[3] < plain[3], "{zero:?} against {plain:?}");
+}
+
+#[test]
 fn bad_settings_name_the_field() {
     let env = Pendulum::new(2, 0, true);
     let config = PpoConfig {

@@ -7,6 +7,8 @@
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use locomotion::Study;
@@ -42,6 +44,43 @@ pub struct Store {
     pool: SqlitePool,
     write: Mutex<()>,
     artifacts: PathBuf,
+    clock: Clock,
+}
+
+/// The store's time [ms since the Unix epoch]: the system's, or one that
+/// a test sets, so that the lease state machine (expiry, requeue) is tested
+/// in process without waiting. Clones share the time.
+#[derive(Clone, Debug, Default)]
+pub struct Clock(Option<Arc<AtomicI64>>);
+
+impl Clock {
+    /// A clock that stands at `start_ms` until it is advanced.
+    pub fn manual(start_ms: i64) -> Clock {
+        Clock(Some(Arc::new(AtomicI64::new(start_ms))))
+    }
+
+    /// Moves a manual clock on by `ms` (the system clock ignores it).
+    pub fn advance(&self, ms: i64) {
+        if let Some(t) = &self.0 {
+            t.fetch_add(ms, Ordering::SeqCst);
+        }
+    }
+
+    /// Now [ms].
+    pub fn now_ms(&self) -> i64 {
+        match &self.0 {
+            Some(t) => t.load(Ordering::SeqCst),
+            None => SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map(|d| d.as_millis() as i64)
+                .unwrap_or(0),
+        }
+    }
+
+    /// Now [s].
+    pub fn now_s(&self) -> i64 {
+        self.now_ms() / 1000
+    }
 }
 
 /// A study to create, already parsed and checked by the caller.
@@ -106,17 +145,6 @@ pub struct StudyEpisode {
     pub seed: u64,
     /// The episode, its record typed.
     pub row: EpisodeRow<EpisodeRecord>,
-}
-
-fn now_s() -> i64 {
-    now_ms() / 1000
-}
-
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_millis() as i64)
-        .unwrap_or(0)
 }
 
 /// A random 128-bit token in hex (leases, access tokens).
@@ -185,6 +213,11 @@ macro_rules! write_tx {
 impl Store {
     /// Opens (creating if needed) `DATA/pdwlab.sqlite` and applies the migrations.
     pub async fn open(data: &Path) -> Result<Store> {
+        Self::open_with_clock(data, Clock::default()).await
+    }
+
+    /// `open` with the given clock (tests).
+    pub async fn open_with_clock(data: &Path, clock: Clock) -> Result<Store> {
         std::fs::create_dir_all(data).map_err(|e| ServerError::io(data, e))?;
         let artifacts = data.join("artifacts");
         std::fs::create_dir_all(&artifacts).map_err(|e| ServerError::io(&artifacts, e))?;
@@ -205,6 +238,7 @@ impl Store {
             pool,
             write: Mutex::new(()),
             artifacts,
+            clock,
         })
     }
 
@@ -251,7 +285,7 @@ impl Store {
         let definition = json_text(&new.study)?;
         let seeds = json_text(&new.seeds)?;
         let overrides = json_text(&new.overrides)?;
-        let created = now_s();
+        let created = self.clock.now_s();
         write_tx!(self, |tx| {
             if let Some((key, sha)) = &new.idempotency {
                 let seen = sqlx::query(
@@ -532,7 +566,7 @@ impl Store {
                 "UPDATE runs SET status = 'cancelled', lease_holder = NULL, lease_token = NULL, \
                  lease_expires_ms = NULL, finished_at = ? WHERE id = ?",
             )
-            .bind(now_s())
+            .bind(self.clock.now_s())
             .bind(id)
             .execute(&mut **tx)
             .await?;
@@ -567,11 +601,11 @@ impl Store {
     /// Puts runs whose lease lapsed back in the queue, or fails them when
     /// their attempts are spent. Returns how many it touched.
     pub async fn requeue_expired(&self) -> Result<u64> {
-        write_tx!(self, |tx| { Self::requeue_expired_in(tx).await })
+        let now = self.clock.now_ms();
+        write_tx!(self, |tx| { Self::requeue_expired_in(tx, now).await })
     }
 
-    async fn requeue_expired_in(tx: &mut Transaction<'static, Sqlite>) -> Result<u64> {
-        let now = now_ms();
+    async fn requeue_expired_in(tx: &mut Transaction<'static, Sqlite>, now: i64) -> Result<u64> {
         let failed = sqlx::query(
             "UPDATE runs SET status = 'failed', lease_holder = NULL, lease_token = NULL, \
              lease_expires_ms = NULL, finished_at = ?, \
@@ -605,8 +639,8 @@ impl Store {
     pub async fn claim(&self, worker: &str, lease_seconds: u64) -> Result<Option<Claim>> {
         let lease = random_token()?;
         write_tx!(self, |tx| {
-            Self::requeue_expired_in(tx).await?;
-            let now = now_ms();
+            let now = self.clock.now_ms();
+            Self::requeue_expired_in(tx, now).await?;
             let expires = now + (lease_seconds as i64) * 1000;
             let row = sqlx::query(
                 "UPDATE runs SET status = 'running', attempts = attempts + 1, lease_holder = ?, \
@@ -708,7 +742,7 @@ impl Store {
             }
             Self::check_lease(tx, id, lease).await?;
             debug_assert_eq!(token.as_deref(), Some(lease));
-            let expires = now_ms() + (lease_seconds as i64) * 1000;
+            let expires = self.clock.now_ms() + (lease_seconds as i64) * 1000;
             sqlx::query("UPDATE runs SET lease_expires_ms = ? WHERE id = ?")
                 .bind(expires)
                 .bind(id)
@@ -872,7 +906,7 @@ impl Store {
             .bind(update)
             .bind(path.display().to_string())
             .bind(bytes.len() as i64)
-            .bind(now_s())
+            .bind(self.clock.now_s())
             .execute(&mut **tx)
             .await?;
             sqlx::query(
@@ -980,7 +1014,7 @@ impl Store {
                 "UPDATE runs SET status = 'succeeded', lease_holder = NULL, lease_token = NULL, \
                  lease_expires_ms = NULL, error = NULL, finished_at = ? WHERE id = ?",
             )
-            .bind(now_s())
+            .bind(self.clock.now_s())
             .bind(id)
             .execute(&mut **tx)
             .await?;
@@ -1020,7 +1054,7 @@ impl Store {
             )
             .bind(status.as_str())
             .bind(error)
-            .bind((status == RunStatus::Failed).then(now_s))
+            .bind((status == RunStatus::Failed).then(|| self.clock.now_s()))
             .bind(id)
             .execute(&mut **tx)
             .await?;

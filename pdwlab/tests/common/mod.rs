@@ -209,12 +209,32 @@ pub fn runs(s: &Server, study: i64) -> Vec<Value> {
         .clone()
 }
 
-pub fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
+pub fn wait_until(what: &str, limit: Duration, done: impl FnMut() -> bool) {
+    wait_until_or(what, limit, done, String::new);
+}
+
+/// `wait_until`, and on timeout the panic also prints `state()`: what was
+/// seen, so that a failure far away (in CI) says why.
+pub fn wait_until_or(
+    what: &str,
+    limit: Duration,
+    mut done: impl FnMut() -> bool,
+    state: impl Fn() -> String,
+) {
     let start = Instant::now();
     while !done() {
-        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        if start.elapsed() >= limit {
+            panic!("timed out waiting for {what} ({limit:?}); {}", state());
+        }
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// The last `n` lines of a log file, for a failure's message.
+pub fn log_tail(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
 pub fn all_ended(s: &Server, study: i64) -> bool {
