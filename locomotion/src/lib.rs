@@ -6,7 +6,8 @@
 //! tilted-gravity field ([`curriculum`]); command sampling ([`command`]);
 //! studies, conditions and scales as data ([`spec`]); and the run loop that
 //! trains and evaluates one (condition, seed, scale) ([`run`]); the
-//! left–right mirror of observations and actions ([`symmetry`]).
+//! left–right mirror of observations and actions ([`symmetry`]); what the
+//! robot side needs with an exported policy ([`deploy`]).
 //!
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
@@ -14,6 +15,7 @@
 pub mod amp;
 pub mod command;
 pub mod curriculum;
+pub mod deploy;
 pub mod error;
 pub mod metrics;
 pub mod reward;

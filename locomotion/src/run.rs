@@ -139,12 +139,12 @@ impl RunSpec {
         c
     }
 
-    fn robot(&self) -> Result<Robot> {
+    pub(crate) fn robot(&self) -> Result<Robot> {
         Ok(Robot::by_name(&self.scale.robot)?)
     }
 
     /// The scale's engine (checked by `Scale::validate`).
-    fn engine(&self) -> Result<sim::Engine> {
+    pub(crate) fn engine(&self) -> Result<sim::Engine> {
         Ok(self.scale.engine.parse()?)
     }
 
@@ -575,7 +575,7 @@ impl Protocol {
 
     /// The dynamics of the protocol's episodes: nominal, with pushes for
     /// push recovery.
-    fn randomization(&self) -> Randomization {
+    pub(crate) fn randomization(&self) -> Randomization {
         let nominal = evaluation_randomization();
         match self {
             Protocol::PushRecovery(_) => {
@@ -591,7 +591,7 @@ impl Protocol {
     }
 
     /// Each episode's command, drawn from `seed` where the protocol draws.
-    fn commands(&self, episodes: usize, seed: u64) -> Vec<[f64; 3]> {
+    pub(crate) fn commands(&self, episodes: usize, seed: u64) -> Vec<[f64; 3]> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9A5E_0000);
         match self {
             Protocol::FixedSpeed(v) | Protocol::PushRecovery(v) => vec![[*v, 0.0, 0.0]; episodes],

@@ -28,6 +28,20 @@ use crate::stride::{self, LegSample, PhaseBins};
 
 /// Action scale about the default pose (tab:impl_sim: 0.25).
 pub const ACTION_SCALE: f32 = 0.25;
+
+/// The actor's observation of one control step (Sec. III-A), in order:
+/// (name, size for `joints` actuated joints). The critic's adds the base
+/// linear velocity (3); `history` such frames are stacked, oldest first.
+pub fn observation_terms(joints: usize) -> [(&'static str, usize); 6] {
+    [
+        ("base_ang_vel", 3),
+        ("projected_gravity", 3),
+        ("velocity_command", 3),
+        ("joint_pos_rel", joints),
+        ("joint_vel", joints),
+        ("last_action", joints),
+    ]
+}
 /// Robot mass used in every cost of transport (Sec. IV-A: 33.34 kg).
 pub const COT_MASS: f64 = 33.34;
 /// Base tilt from upright beyond which an episode terminates [rad].
@@ -337,7 +351,7 @@ impl LocomotionEnv {
             .filter(|(i, b)| *i == 0 || b.name == "torso_link")
             .map(|(i, _)| i)
             .collect();
-        let obs_step = 9 + 3 * nj;
+        let obs_step = observation_terms(nj).iter().map(|t| t.1).sum();
         let episode_steps = (opts.episode_seconds / dt).round().max(1.0) as u32;
         let schedule = Schedule {
             k_w: condition.k_w,
@@ -638,7 +652,8 @@ impl LocomotionEnv {
         self.critic.reset(i, &c);
     }
 
-    /// One control step's observation of env `i`: actor (96 for 29 DoF) and critic (+3).
+    /// One control step's observation of env `i`: actor (96 for 29 DoF) and
+    /// critic (+3), in the order of `observation_terms`.
     fn observation(&self, i: usize) -> (Vec<f32>, Vec<f32>) {
         let f = self.batch.env(i).frame();
         let e = &self.envs[i];

@@ -59,6 +59,32 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Export a run's policy for the robot: its actor as ONNX (observation
+    /// normaliser folded in, an LSTM's state as inputs and outputs, the
+    /// joints, gains, default pose, action scale, control period and
+    /// observation layout as metadata), and beside it a recording of the
+    /// actor's inputs and outputs in simulation (`NAME.parity.json`) for
+    /// `tools/deploy/check_onnx.py`.
+    ExportPolicy {
+        /// Run directory written by `pdwlab train` (or a worker).
+        #[arg(long)]
+        run: PathBuf,
+        /// The ONNX file to write.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Environments of the recording.
+        #[arg(long, default_value_t = 20)]
+        record_envs: usize,
+        /// Control steps of the recording (20 × 50 = 1,000 observations).
+        #[arg(long, default_value_t = 50)]
+        record_steps: usize,
+        /// Commanded forward speed of the recording [m/s].
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
     /// Evaluate a trained run at a commanded forward speed, guidance off.
     Eval {
         /// Run directory written by `pdwlab train`.
@@ -574,6 +600,16 @@ fn main() -> Result<()> {
             run_cmd::train(
                 &study, &condition, seed, &scale, &out, &sets, threads, quiet,
             )
+        }),
+        Command::ExportPolicy {
+            run,
+            out,
+            record_envs,
+            record_steps,
+            speed,
+            threads,
+        } => with_threads(threads, || {
+            run_cmd::export_policy(&run, &out, record_envs, record_steps, speed, threads)
         }),
         Command::Eval {
             run,

@@ -214,3 +214,56 @@ pub fn eval(
     }
     Ok(())
 }
+
+/// `pdwlab export-policy`: the ONNX file and its parity recording.
+pub fn export_policy(
+    dir: &Path,
+    out: &Path,
+    envs: usize,
+    steps: usize,
+    speed: f64,
+    threads: usize,
+) -> Result<()> {
+    let rd = locomotion::run::RunDir::new(dir);
+    let spec = rd
+        .read_spec()
+        .with_context(|| format!("reading the run in {}", dir.display()))?;
+    let checkpoint = rd.checkpoint();
+    let bytes =
+        std::fs::read(&checkpoint).with_context(|| format!("reading {}", checkpoint.display()))?;
+    let update = rl::checkpoint::update_of(&bytes)
+        .with_context(|| format!("reading {}", checkpoint.display()))?;
+    let policy = rl::Policy::load(&checkpoint)?;
+    let metadata = locomotion::deploy::policy_metadata(&spec, update, env!("PDWLAB_COMMIT"))?;
+    let model = rl::onnx::export(&policy, &metadata)?;
+    std::fs::write(out, &model).with_context(|| format!("writing {}", out.display()))?;
+    let recording = locomotion::deploy::record_actor(dir, envs, steps, speed, threads)?;
+    let parity = out.with_extension("parity.json");
+    let text = serde_json::to_string(&recording)?;
+    std::fs::write(&parity, text).with_context(|| format!("writing {}", parity.display()))?;
+    println!(
+        "{}: the actor of {} (update {update}, {} observations → {} actions{}), {} bytes",
+        out.display(),
+        dir.display(),
+        policy.obs_dim(),
+        policy.action_dim(),
+        if spec.scale.arch(spec.condition.policy).is_recurrent() {
+            ", LSTM state as h_in/c_in → h_out/c_out"
+        } else {
+            ""
+        },
+        model.len()
+    );
+    println!(
+        "{}: {} observations and pdwlab's actions for them ({} envs × {} steps at {speed} m/s)",
+        parity.display(),
+        envs * steps,
+        envs,
+        steps
+    );
+    println!(
+        "check it with ONNX Runtime: python3 tools/deploy/check_onnx.py {}",
+        out.display()
+    );
+    Ok(())
+}

@@ -129,36 +129,66 @@ fn bench_sim_prints_one_json_object_and_rejects_bad_input() {
 }
 
 #[test]
-fn architecture_map_names_only_paths_that_exist() {
-    // Every `crate/` heading and every `file.rs` listed under it in
-    // ARCHITECTURE.md must exist, so the map cannot drift from the code.
+fn architecture_map_and_source_tree_agree_in_both_directions() {
+    // Every `crate/` heading of ARCHITECTURE.md must exist, every `file.rs`
+    // named in its section must be in that crate's `src/`, and every file of
+    // a mapped crate's `src/` but its root must be named in its section: the map cannot
+    // drift from the code either way.
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let text = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
-    let mut krate: Option<String> = None;
-    let mut checked = 0;
+    let mut sections: Vec<(String, String)> = Vec::new();
     for line in text.lines() {
         if let Some(h) = line.strip_prefix("### `") {
-            let dir = h.trim_end_matches('`').trim_end_matches('/');
+            let dir = h.trim_end_matches('`').trim_end_matches('/').to_owned();
             assert!(
-                root.join(dir).is_dir(),
+                root.join(&dir).is_dir(),
                 "ARCHITECTURE.md names missing crate `{dir}/`"
             );
-            krate = Some(dir.to_owned());
+            sections.push((dir, String::new()));
+        } else if line.starts_with("## ") {
+            sections.push((String::new(), String::new()));
+        } else if let Some((_, body)) = sections.last_mut() {
+            body.push_str(line);
+            body.push('\n');
+        }
+    }
+    let mut checked = 0;
+    // The vendored rapier is a patched dependency, mapped as a whole.
+    for (dir, body) in sections
+        .iter()
+        .filter(|(d, _)| !d.is_empty() && !d.starts_with("vendor/"))
+    {
+        let src = root.join(dir).join("src");
+        let named: std::collections::BTreeSet<&str> = body
+            .split('`')
+            .skip(1)
+            .step_by(2)
+            .flat_map(|s| s.split(", "))
+            .filter(|n| n.ends_with(".rs") && !n.contains('/'))
+            .collect();
+        for name in &named {
+            assert!(
+                src.join(name).is_file() || root.join(dir).join(name).is_file(),
+                "ARCHITECTURE.md names missing {dir}/src/{name}"
+            );
             checked += 1;
-        } else if let (Some(k), Some(rest)) = (&krate, line.strip_prefix("- `")) {
-            for name in rest.split('`').step_by(2).flat_map(|s| s.split(", ")) {
-                if name.ends_with(".rs") {
-                    assert!(
-                        root.join(k).join("src").join(name).is_file(),
-                        "ARCHITECTURE.md names missing {k}/src/{name}"
-                    );
-                    checked += 1;
-                }
+        }
+        if !src.is_dir() {
+            continue;
+        }
+        for entry in std::fs::read_dir(&src).unwrap() {
+            let file = entry.unwrap().file_name().into_string().unwrap();
+            // A crate root is its heading's subject; every other file is named.
+            if file.ends_with(".rs") && file != "lib.rs" && file != "main.rs" {
+                assert!(
+                    named.contains(file.as_str()),
+                    "{dir}/src/{file} is not in ARCHITECTURE.md's section on `{dir}/`"
+                );
             }
         }
     }
     assert!(
-        checked >= 10,
+        checked >= 40,
         "only {checked} paths found: has the map's format changed?"
     );
 }
@@ -368,4 +398,81 @@ fn stats_commands_print_the_specified_json() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn the_crate_graph_keeps_its_layers() {
+    // ARCHITECTURE.md's invariants on direct dependencies, from `cargo
+    // metadata`: physics stays in `sim`, HTTP and SQL stay above the
+    // libraries, the server and the worker do not know each other.
+    let out = std::process::Command::new(env!("CARGO"))
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo metadata runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let deps = |krate: &str| -> Vec<String> {
+        let p = meta["packages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == krate)
+            .unwrap_or_else(|| panic!("no workspace crate {krate}"));
+        p["dependencies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["kind"].is_null()) // normal dependencies, not dev or build
+            .map(|d| d["name"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let service = [
+        "axum",
+        "sqlx",
+        "ureq",
+        "tokio",
+        "hyper",
+        "hyper-util",
+        "tower",
+    ];
+    for krate in ["sim", "rl", "locomotion", "analysis", "protocol"] {
+        let d = deps(krate);
+        for s in service {
+            assert!(!d.iter().any(|x| x == s), "{krate} depends on {s}");
+        }
+        if krate != "sim" {
+            assert!(
+                !d.iter().any(|x| x == "rapier3d"),
+                "{krate} depends on rapier3d"
+            );
+        }
+    }
+    for (a, b) in [
+        ("server", "worker"),
+        ("worker", "server"),
+        ("server", "sim"),
+    ] {
+        assert!(!deps(a).iter().any(|x| x == b), "{a} depends on {b}");
+    }
+    for krate in ["sim", "analysis", "protocol"] {
+        assert!(
+            !deps(krate).iter().any(|x| x == "candle-core" || x == "rl"),
+            "{krate} depends on the trainer"
+        );
+    }
+    assert!(
+        deps("sim").iter().any(|x| x == "rapier3d"),
+        "the check reads the graph"
+    );
 }

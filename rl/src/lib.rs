@@ -12,6 +12,7 @@
 //! - [`checkpoint`]: the whole trainer state, so a resumed run continues bit for bit.
 //! - [`pendulum`]: gymnasium's Pendulum-v1 (and its no-velocity variant) for learning checks.
 //! - [`history`]: observation stacking (the paper stacks the last 5 control steps).
+//! - [`onnx`]: a trained actor as an ONNX model for the robot side.
 //!
 //! Same seed, same inputs, same thread count → bit-identical training.
 #![deny(missing_docs)]
@@ -28,6 +29,7 @@ pub mod history;
 mod lstm_op;
 pub mod nets;
 pub mod normalizer;
+pub mod onnx;
 pub mod pendulum;
 pub mod policy;
 pub mod ppo;

@@ -67,6 +67,16 @@ impl Policy {
         self.action_dim
     }
 
+    /// The actor network.
+    pub(crate) fn actor(&self) -> &Net {
+        &self.actor
+    }
+
+    /// The observation normaliser, if the run trained with one.
+    pub(crate) fn obs_norm(&self) -> Option<&Normalizer> {
+        self.obs_norm.as_ref()
+    }
+
     /// Zeroes every hidden state (start of a batch of episodes).
     pub fn reset(&mut self) {
         self.state = None;
