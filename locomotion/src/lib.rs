@@ -7,7 +7,8 @@
 //! studies, conditions and scales as data ([`spec`]); and the run loop that
 //! trains and evaluates one (condition, seed, scale) ([`run`]); the
 //! left–right mirror of observations and actions ([`symmetry`]); what the
-//! robot side needs with an exported policy ([`deploy`]).
+//! robot side needs with an exported policy ([`deploy`]); hardware traversal
+//! logs and the distance they covered, recovered from onboard sensing ([`hardware`]).
 //!
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
@@ -17,6 +18,7 @@ pub mod command;
 pub mod curriculum;
 pub mod deploy;
 pub mod error;
+pub mod hardware;
 pub mod metrics;
 pub mod reward;
 pub mod run;

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod bench_rl;
 mod clips_cmd;
+mod hardware_cmd;
 mod robot_cmd;
 mod run_cmd;
 mod service_cmd;
@@ -112,11 +113,22 @@ enum Command {
         /// Write environment 0's first episode, one CSV row per control step.
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// Also write each episode of the fixed-speed protocol as a hardware
+        /// traversal log (`DIR/episode-NNN.csv`, with the true position),
+        /// for `pdwlab hardware recover`.
+        #[arg(long, value_name = "DIR")]
+        log_hardware_format: Option<PathBuf>,
     },
     /// Statistics over CSV files (header row), one JSON object printed.
     Stats {
         #[command(subcommand)]
         command: StatsCommand,
+    },
+    /// Traversals logged on the robot: the distance they covered, recovered
+    /// from joint angles and IMU alone, and their CoT (Sec. IV-E).
+    Hardware {
+        #[command(subcommand)]
+        command: HardwareCommand,
     },
     /// Robot descriptions: import a URDF, show a robot.
     Robot {
@@ -485,6 +497,36 @@ enum ClipsCommand {
 }
 
 #[derive(Subcommand)]
+enum HardwareCommand {
+    /// Recover each traversal's distance by stance-foot kinematic odometry
+    /// over its steady-state segment, and its CoT; with the truth columns of
+    /// a simulated log, the fraction of the true distance recovered.
+    Recover {
+        /// Traversal CSV files (the format of `locomotion::hardware`).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The robot they were logged on (g1_29dof, g1_12dof, g1_sagittal or a TOML file).
+        #[arg(long)]
+        robot: String,
+        /// Seconds dropped at the start (the rise to steady walking).
+        #[arg(long, default_value_t = 2.0)]
+        rise_s: f64,
+        /// Seconds dropped at the end.
+        #[arg(long, default_value_t = 1.0)]
+        end_margin_s: f64,
+        /// Without contact flags: a foot within this of the lower one is in contact [m].
+        #[arg(long, default_value_t = 0.02)]
+        contact_height: f64,
+        /// Ignore logged contact flags and detect contact from foot height.
+        #[arg(long)]
+        ignore_contact: bool,
+        /// One JSON object per file, one per line.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum RobotCommand {
     /// Convert a URDF with primitive collision shapes into pdwlab's TOML format.
     Import {
@@ -620,7 +662,14 @@ fn main() -> Result<()> {
             threads,
             json,
             trace,
+            log_hardware_format,
         } => with_threads(threads, || {
+            if let Some(out) = &log_hardware_format {
+                if !matches!(protocol, EvalProtocol::FixedSpeed) {
+                    anyhow::bail!("--log-hardware-format logs the fixed-speed protocol only");
+                }
+                hardware_cmd::simulate(&run, out, speed, episodes, threads)?;
+            }
             if let EvalProtocol::OmniCheck = protocol {
                 return run_cmd::omni_check(&run, episodes, threads, seed, json);
             }
@@ -668,6 +717,27 @@ fn main() -> Result<()> {
                 speed,
                 seconds,
             } => clips_cmd::synth(&robot, speed, seconds),
+        },
+        Command::Hardware { command } => match command {
+            HardwareCommand::Recover {
+                files,
+                robot,
+                rise_s,
+                end_margin_s,
+                contact_height,
+                ignore_contact,
+                json,
+            } => hardware_cmd::recover(
+                &files,
+                &robot,
+                locomotion::hardware::RecoveryOptions {
+                    rise_s,
+                    end_margin_s,
+                    contact_height,
+                },
+                ignore_contact,
+                json,
+            ),
         },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),

@@ -245,6 +245,47 @@ fn train_then_eval_at_smoke_scale() {
     for k in ["survival", "tracking_error", "mean_speed", "distance"] {
         assert!(v[k].is_number(), "{k} in {out}");
     }
+    // The same episodes as hardware traversal logs, read back by the
+    // distance recovery (a smoke policy falls at once: no steady segment to
+    // trim, so none is).
+    let logs = d.join("logs");
+    let (ok, _, err) = pdwlab(&[
+        "eval",
+        "--run",
+        run_s,
+        "--episodes",
+        "2",
+        "--threads",
+        "1",
+        "--log-hardware-format",
+        logs.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let files: Vec<String> = ["episode-000.csv", "episode-001.csv"]
+        .iter()
+        .map(|f| logs.join(f).to_str().unwrap().to_string())
+        .collect();
+    let mut args = vec![
+        "hardware",
+        "recover",
+        "--robot",
+        "g1_sagittal",
+        "--rise-s",
+        "0",
+    ];
+    args.extend(["--end-margin-s", "0", "--json"]);
+    args.extend(files.iter().map(String::as_str));
+    let (ok, out, err) = pdwlab(&args);
+    assert!(ok, "{err}");
+    let lines: Vec<serde_json::Value> = out.lines().map(json).collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    for r in &lines {
+        assert!(
+            r["distance"].is_number() && r["true_distance"].is_number(),
+            "{r}"
+        );
+        assert_eq!(r["logged_contact"], true, "{r}");
+    }
     // An unknown override key and an unknown condition are errors that name them.
     let (ok, _, err) = pdwlab(&[
         "train",
