@@ -421,10 +421,15 @@ pub fn recover(tr: &Traversal, model: &Model, opts: &RecoveryOptions) -> Result<
             model.feet.len()
         )));
     }
-    let (t0, t1) = (
-        tr.t[0] + opts.rise_s,
-        tr.t[tr.t.len() - 1] - opts.end_margin_s,
-    );
+    let n = tr.t.len();
+    let lengths = [tr.cmd.len(), tr.q.len(), tr.dq.len(), tr.tau.len(), tr.quat.len()];
+    if n < 2 || lengths.iter().any(|l| *l != n) {
+        return Err(LocoError::Unsupported(format!(
+            "a traversal needs at least two steps and every signal at each: {n} times, \
+             {lengths:?} commands, angles, velocities, torques, orientations"
+        )));
+    }
+    let (t0, t1) = (tr.t[0] + opts.rise_s, tr.t[n - 1] - opts.end_margin_s);
     let segment: Vec<usize> = (0..tr.t.len())
         .filter(|&i| tr.t[i] >= t0 && tr.t[i] <= t1)
         .collect();
