@@ -422,7 +422,13 @@ pub fn recover(tr: &Traversal, model: &Model, opts: &RecoveryOptions) -> Result<
         )));
     }
     let n = tr.t.len();
-    let lengths = [tr.cmd.len(), tr.q.len(), tr.dq.len(), tr.tau.len(), tr.quat.len()];
+    let lengths = [
+        tr.cmd.len(),
+        tr.q.len(),
+        tr.dq.len(),
+        tr.tau.len(),
+        tr.quat.len(),
+    ];
     if n < 2 || lengths.iter().any(|l| *l != n) {
         return Err(LocoError::Unsupported(format!(
             "a traversal needs at least two steps and every signal at each: {n} times, \

@@ -288,6 +288,14 @@ enum Command {
         /// File on the cluster holding the worker token.
         #[arg(long, default_value = "$HOME/.pdwlab/worker-token")]
         token_file: String,
+        /// The pdwlab binary as the compute nodes see it (default: this
+        /// one's absolute path, for a shared file system).
+        #[arg(long)]
+        pdwlab: Option<String>,
+        /// Seconds before the time limit at which a task's worker gets
+        /// SIGTERM (it then checkpoints and releases its run).
+        #[arg(long, default_value_t = 120)]
+        signal_seconds: u32,
     },
 }
 
@@ -576,6 +584,9 @@ fn main() -> Result<()> {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        // Colours only on a terminal: a worker's log file (a Slurm task's
+        // output, `2> worker.log`) stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -845,7 +856,18 @@ fn main() -> Result<()> {
             threads,
             time,
             token_file,
-        } => service_cmd::slurm(&server, study, array, threads, &time, &token_file),
+            pdwlab,
+            signal_seconds,
+        } => service_cmd::slurm(&service_cmd::Slurm {
+            server,
+            study,
+            array,
+            threads,
+            time,
+            token_file,
+            pdwlab,
+            signal_seconds,
+        }),
     };
     // `pdwlab clips synth | head`: the reader has what it wanted and closed
     // the pipe. That ends the output, as it ends a C tool's, and is no error.

@@ -304,45 +304,86 @@ pub fn export(server: &str, study: i64, table: &str, format: &str) -> Result<()>
     Ok(())
 }
 
-/// `pdwlab slurm`: an sbatch job-array script whose tasks run workers.
-pub fn slurm(
-    server: &str,
-    study: i64,
-    array: usize,
-    threads: usize,
-    time: &str,
-    token_file: &str,
-) -> Result<()> {
-    if array == 0 {
+/// The options of `pdwlab slurm`.
+pub struct Slurm {
+    /// Server URL as the compute nodes reach it.
+    pub server: String,
+    /// Study id.
+    pub study: i64,
+    /// Array tasks.
+    pub array: usize,
+    /// CPUs per task.
+    pub threads: usize,
+    /// `--time` per task.
+    pub time: String,
+    /// The worker token's file on the cluster.
+    pub token_file: String,
+    /// The binary on the compute nodes (None: this one's path).
+    pub pdwlab: Option<String>,
+    /// SIGTERM this long before the time limit [s].
+    pub signal_seconds: u32,
+}
+
+/// `pdwlab slurm`: prints an sbatch job-array script of workers. What a
+/// real one-node cluster showed it needs (`pdwlab/tests/slurm.rs`): the
+/// signal must go to the batch shell (`B:`), which `exec` makes the worker
+/// itself: without it Slurm signals job steps only, and a worker started
+/// without `srun` never hears it; the binary by absolute path, since a
+/// compute node's PATH need not hold it; the token file checked before the
+/// worker starts, with a message naming it.
+pub fn slurm(o: &Slurm) -> Result<()> {
+    if o.array == 0 {
         bail!("--array must be at least 1");
     }
+    if o.threads == 0 {
+        bail!("--threads must be at least 1");
+    }
     let info: StudyInfo =
-        serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
+        serde_json::from_str(&get_text(&o.server, &format!("/api/studies/{}", o.study))?)?;
+    let binary = match &o.pdwlab {
+        Some(p) => p.clone(),
+        None => std::env::current_exe()
+            .context("finding this pdwlab binary (name one with --pdwlab)")?
+            .display()
+            .to_string(),
+    };
     print!(
         r#"#!/bin/bash
 # Workers for pdwlab study {study} ({name}, scale {scale}, {runs} runs).
 # Each array task runs one pull worker: it claims queued runs until none is
 # left, resuming from the server's checkpoints. A task killed by preemption
 # loses at most the updates since its run's last checkpoint: the lease lapses
-# and another task resumes the run. Submit with `sbatch THIS_FILE`.
+# and another task resumes the run. Submit with `sbatch THIS_FILE`; the logs
+# are pdwlab-{study}-JOB_TASK.log in the directory sbatch runs from.
 #SBATCH --job-name=pdwlab-{study}
 #SBATCH --array=0-{last}
 #SBATCH --cpus-per-task={threads}
 #SBATCH --time={time}
 #SBATCH --requeue
-#SBATCH --signal=TERM@120
+#SBATCH --signal=B:TERM@{signal}
 #SBATCH --output=pdwlab-{study}-%A_%a.log
 set -euo pipefail
-export PDWLAB_TOKEN="$(cat {token_file})"
-# SIGTERM (preemption, --signal above): the worker ends its update,
-# checkpoints, releases the run and exits 0.
-exec pdwlab worker --server {server} --threads {threads} \
-    --work "${{TMPDIR:-/tmp}}/pdwlab-{study}-${{SLURM_ARRAY_TASK_ID}}" --exit-when-idle
+TOKEN_FILE="{token_file}"
+if [ ! -r "$TOKEN_FILE" ]; then
+    echo "pdwlab: the worker token file $TOKEN_FILE is not readable on $(hostname)" >&2
+    exit 2
+fi
+export PDWLAB_TOKEN="$(cat "$TOKEN_FILE")"
+# SIGTERM ({signal} s before --time, preemption, or `scancel --signal=TERM
+# --batch`): the worker ends its update, checkpoints, releases the run and
+# exits 0; Slurm then records the task as completed.
+exec "{binary}" worker --server {server} --threads {threads}     --work "${{TMPDIR:-/tmp}}/pdwlab-{study}-${{SLURM_ARRAY_JOB_ID}}-${{SLURM_ARRAY_TASK_ID}}" --exit-when-idle
 "#,
+        study = o.study,
         name = info.name,
         scale = info.scale,
         runs = info.progress.total(),
-        last = array - 1,
+        last = o.array - 1,
+        threads = o.threads,
+        time = o.time,
+        signal = o.signal_seconds,
+        token_file = o.token_file,
+        server = o.server,
     );
     Ok(())
 }

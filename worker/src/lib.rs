@@ -168,6 +168,10 @@ fn work(client: &Client, config: &WorkerConfig, claim: &Claim, stop: &AtomicBool
         },
         Ok(Attempt::Stopped) => match client.release(run_id, lease) {
             Err(e) if e.lease_lost() => Ok(()),
+            Ok(()) => {
+                tracing::info!("run {run_id}: stopped by a signal, checkpointed and released");
+                Ok(())
+            }
             other => other,
         },
         Err(WorkerError::Run(e)) => {

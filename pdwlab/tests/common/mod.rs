@@ -173,7 +173,14 @@ pub fn call(method: &str, url: &str, token: Option<&str>, body: Option<&[u8]>) -
     };
     let mut resp = result.expect("the server answers");
     let status = resp.status().as_u16();
-    (status, resp.body_mut().read_to_string().unwrap_or_default())
+    // A long run's curve is tens of MB; ureq's default read limit is 10 MB.
+    let body = resp
+        .body_mut()
+        .with_config()
+        .limit(1 << 30)
+        .read_to_string()
+        .unwrap_or_default();
+    (status, body)
 }
 
 pub fn get_json(url: &str) -> Value {
