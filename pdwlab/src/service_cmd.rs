@@ -328,7 +328,8 @@ pub struct Slurm {
 /// real one-node cluster showed it needs (`pdwlab/tests/slurm.rs`): the
 /// signal must go to the batch shell (`B:`), which `exec` makes the worker
 /// itself: without it Slurm signals job steps only, and a worker started
-/// without `srun` never hears it; the binary by absolute path, since a
+/// without `srun` hears nothing until the time limit itself (then SIGTERM
+/// and, `KillWait` later, SIGKILL); the binary by absolute path, since a
 /// compute node's PATH need not hold it; the token file checked before the
 /// worker starts, with a message naming it.
 pub fn slurm(o: &Slurm) -> Result<()> {
