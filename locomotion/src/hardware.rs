@@ -310,8 +310,10 @@ impl Default for RecoveryOptions {
     }
 }
 
-/// What the recovery found over the steady-state segment.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+/// What the recovery found over the steady-state segment (stored with a
+/// study when a traversal is imported; every field is required on reading).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Recovery {
     /// Control steps in the segment.
     pub steps: usize,

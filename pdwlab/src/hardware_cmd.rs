@@ -97,3 +97,50 @@ pub fn simulate(run: &Path, out: &Path, speed: f64, episodes: usize, threads: us
     );
     Ok(())
 }
+
+/// `pdwlab hardware import`: every file read and recovered first; then one
+/// request stores them all, or, on any refusal, none.
+#[allow(clippy::too_many_arguments)]
+pub fn import(
+    files: &[PathBuf],
+    robot: &str,
+    opts: RecoveryOptions,
+    study: i64,
+    condition: &str,
+    direction: &str,
+    server: &str,
+    token: &str,
+) -> Result<()> {
+    let model = model_of(robot)?;
+    let mut rows = Vec::new();
+    for file in files {
+        let tr = hardware::read_csv(file, &model)?;
+        let recovery = hardware::recover(&tr, &model, &opts)
+            .with_context(|| format!("recovering {}", file.display()))?;
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| file.display().to_string());
+        rows.push(protocol::TraversalRow {
+            condition: condition.to_string(),
+            direction: direction.to_string(),
+            name,
+            recovery,
+        });
+    }
+    let metres: f64 = rows.iter().map(|r| r.recovery.distance).sum();
+    let answer = crate::service_cmd::post_json(
+        server,
+        &format!("/api/studies/{study}/traversals"),
+        token,
+        &protocol::TraversalBatch { rows },
+        &format!("study {study}"),
+    )?;
+    let v: serde_json::Value = serde_json::from_str(&answer)?;
+    println!(
+        "study {study}, {condition}, {direction}: {} traversals stored, {} already there \
+         ({metres:.1} m recovered); table: pdwlab export --study {study} --table hardware --format csv",
+        v["stored"], v["already_stored"]
+    );
+    Ok(())
+}

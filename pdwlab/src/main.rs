@@ -532,6 +532,44 @@ enum HardwareCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Recover each traversal and store them with a study, all or none
+    /// (a malformed file is refused naming its row and column, and nothing
+    /// is stored); Table hardware reads them.
+    Import {
+        /// Traversal CSV files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Study id.
+        #[arg(long)]
+        study: i64,
+        /// The study's condition whose policy walked them.
+        #[arg(long)]
+        condition: String,
+        /// Commanded direction.
+        #[arg(long, value_parser = ["forward", "backward", "lateral"])]
+        direction: String,
+        /// The robot they were logged on.
+        #[arg(long, default_value = "g1_29dof")]
+        robot: String,
+        /// Seconds dropped at the start.
+        #[arg(long, default_value_t = 2.0)]
+        rise_s: f64,
+        /// Seconds dropped at the end.
+        #[arg(long, default_value_t = 1.0)]
+        end_margin_s: f64,
+        /// Without contact flags: a foot within this of the lower one is in contact [m].
+        #[arg(long, default_value_t = 0.02)]
+        contact_height: f64,
+        /// Server URL.
+        #[arg(long, default_value = "http://127.0.0.1:8700")]
+        server: String,
+        /// Submit token (else PDWLAB_TOKEN, else DATA/tokens/submit via --data).
+        #[arg(long)]
+        token: Option<String>,
+        /// The server's data directory, to read the submit token from.
+        #[arg(long)]
+        data: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -749,6 +787,35 @@ fn main() -> Result<()> {
                 ignore_contact,
                 json,
             ),
+            HardwareCommand::Import {
+                files,
+                study,
+                condition,
+                direction,
+                robot,
+                rise_s,
+                end_margin_s,
+                contact_height,
+                server,
+                token,
+                data,
+            } => service_cmd::resolve_token(token, data.as_deref(), service_cmd::TokenKind::Submit)
+                .and_then(|token| {
+                    hardware_cmd::import(
+                        &files,
+                        &robot,
+                        locomotion::hardware::RecoveryOptions {
+                            rise_s,
+                            end_margin_s,
+                            contact_height,
+                        },
+                        study,
+                        &condition,
+                        &direction,
+                        &server,
+                        &token,
+                    )
+                }),
         },
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),

@@ -196,6 +196,29 @@ fn submit_sweep(server: &str, token: &str, sweep: &Sweep) -> Result<Submitted> {
     Ok(serde_json::from_str(&text)?)
 }
 
+/// POSTs `body` as JSON to `path` with `token`; the answer's text, or the
+/// server's refusal as an error that names `what`.
+pub fn post_json(
+    server: &str,
+    path: &str,
+    token: &str,
+    body: &impl serde::Serialize,
+    what: &str,
+) -> Result<String> {
+    let url = format!("{}{path}", server.trim_end_matches('/'));
+    let mut resp = agent()
+        .post(&url)
+        .header("Authorization", &format!("Bearer {token}"))
+        .send_json(body)
+        .with_context(|| format!("POST {url}"))?;
+    let status = resp.status().as_u16();
+    let text = resp.body_mut().read_to_string()?;
+    if status >= 400 {
+        return Err(refused(what, status, &text));
+    }
+    Ok(text)
+}
+
 /// Polls the study until every run has ended, drawing a progress bar.
 /// Shows the study's progress until every run has ended. `check` runs once
 /// a second and ends the wait with its error (for `up`: every worker gone).

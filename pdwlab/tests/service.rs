@@ -1204,3 +1204,210 @@ fn a_cancelled_run_tells_its_worker_and_refuses_its_results() {
     );
     let _ = std::fs::remove_dir_all(&data);
 }
+
+/// A traversal's recovery with these totals (the other fields plausible).
+fn recovery(work_pos: f64, work_neg: f64, distance: f64) -> Value {
+    json!({
+        "steps": 500, "seconds": 10.0, "distance": distance, "true_distance": null,
+        "recovered_fraction": null, "logged_contact": true, "work_pos": work_pos,
+        "work_neg": work_neg, "cot": null, "cot_pos": null, "speed": distance / 10.0
+    })
+}
+
+#[test]
+fn hardware_traversals_are_stored_whole_or_not_at_all_and_fill_table_hardware() {
+    let data = temp_dir("hardware");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/studies", s.url),
+        Some(&s.token("submit")),
+        Some(
+            json!({ "definition": std::fs::read_to_string(omni_toml()).unwrap(),
+                    "scale": "smoke", "seeds": [1] })
+            .to_string()
+            .as_bytes(),
+        ),
+    );
+    assert_eq!(status, 201, "{text}");
+    let study = serde_json::from_str::<Value>(&text).unwrap()["study"]
+        .as_i64()
+        .unwrap();
+    let url = format!("{}/api/studies/{study}/traversals", s.url);
+    let post = |rows: Value| {
+        let (status, text) = call(
+            "post",
+            &url,
+            Some(&s.token("submit")),
+            Some(json!({ "rows": rows }).to_string().as_bytes()),
+        );
+        (status, serde_json::from_str::<Value>(&text).unwrap())
+    };
+    let row = |condition: &str, direction: &str, name: &str, w: (f64, f64, f64)| {
+        json!({ "condition": condition, "direction": direction, "name": name,
+                "recovery": recovery(w.0, w.1, w.2) })
+    };
+    // Refused whole, naming the row and field: nothing is stored.
+    for (rows, field) in [
+        (
+            json!([row("baseline", "up", "a.csv", (1.0, 1.0, 5.0))]),
+            "rows[0].direction",
+        ),
+        (
+            json!([
+                row("baseline", "forward", "a.csv", (1.0, 1.0, 5.0)),
+                row("nope", "forward", "b.csv", (1.0, 1.0, 5.0))
+            ]),
+            "rows[1].condition",
+        ),
+        (
+            json!([row("baseline", "forward", "a.csv", (-1.0, 1.0, 5.0))]),
+            "rows[0].recovery.work_pos",
+        ),
+        (
+            json!([row("baseline", "forward", "a\u{0}.csv", (1.0, 1.0, 5.0))]),
+            "rows[0].name",
+        ),
+        (json!([]), "rows"),
+    ] {
+        let (status, e) = post(rows);
+        assert_eq!(status, 422, "{e}");
+        assert_eq!(e["field"], field, "{e}");
+    }
+    assert_eq!(get_json(&url), json!([]));
+    // Stored, then a second import of the same rows is a no-op.
+    let rows = json!([
+        row("baseline", "forward", "b1.csv", (300.0, 100.0, 6.0)),
+        row("baseline", "forward", "b2.csv", (260.0, 140.0, 8.0)),
+        row("ours", "forward", "o1.csv", (200.0, 100.0, 7.0)),
+        row("baseline-amp", "lateral", "ba.csv", (100.0, 50.0, 5.0)),
+        row("ours-amp", "lateral", "oa.csv", (90.0, 40.0, 5.0)),
+    ]);
+    let (status, v) = post(rows.clone());
+    assert_eq!(
+        (status, &v["stored"], &v["already_stored"]),
+        (201, &json!(5), &json!(0)),
+        "{v}"
+    );
+    let (status, v) = post(rows);
+    assert_eq!(
+        (status, &v["stored"], &v["already_stored"]),
+        (200, &json!(0), &json!(5)),
+        "{v}"
+    );
+    assert_eq!(get_json(&url).as_array().unwrap().len(), 5);
+    // Table hardware pools each cell: ΣW / (m g Σd), ΔCoT = (B − O) / B.
+    let csv = call(
+        "get",
+        &format!("{}/api/studies/{study}/tables/hardware?format=csv", s.url),
+        None,
+        None,
+    )
+    .1;
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].contains("5 traversals, 31 m"), "{csv}");
+    assert_eq!(lines.len(), 4, "{csv}");
+    let mg = 33.34 * 9.81;
+    let cells = |line: &str| -> Vec<String> { line.split(',').map(str::to_string).collect() };
+    let forward = cells(lines[2]);
+    assert_eq!(&forward[..2], ["No", "Forward"], "{csv}");
+    let (b, o) = (800.0 / (mg * 14.0), 300.0 / (mg * 7.0));
+    let close = |cell: &str, want: f64| {
+        let got: f64 = cell.parse().unwrap();
+        assert!(
+            (got - want).abs() < 1e-3 * want.abs().max(1.0),
+            "{got} vs {want}: {csv}"
+        );
+    };
+    close(&forward[2], b);
+    close(&forward[3], o);
+    close(&forward[4], 100.0 * (b - o) / b);
+    close(
+        &forward[5],
+        100.0 * (560.0 / 14.0 - 200.0 / 7.0) / (560.0 / 14.0),
+    );
+    assert_eq!(&forward[6..8], ["2", "1"], "{csv}");
+    let lateral = cells(lines[3]);
+    assert_eq!(&lateral[..2], ["Yes", "Lateral"], "{csv}");
+    close(&lateral[4], 100.0 * (150.0 - 130.0) / 150.0);
+
+    // `pdwlab hardware import`: a log with one bad cell among good ones is
+    // refused naming its file, row and column, and none of them is stored.
+    let model = sim::model::Model::resolve(&sim::Robot::by_name("g1_sagittal").unwrap()).unwrap();
+    let n = 100;
+    let q0: Vec<f64> = model.actuators.iter().map(|a| a.default_q).collect();
+    let tr = locomotion::hardware::Traversal {
+        t: (0..n).map(|i| i as f64 * 0.02).collect(),
+        cmd: vec![[1.0, 0.0, 0.0]; n],
+        q: (0..n)
+            .map(|i| {
+                let mut q = q0.clone();
+                q[3] += 0.3 * (i as f64 * 0.1).sin();
+                q
+            })
+            .collect(),
+        dq: vec![vec![0.5; q0.len()]; n],
+        tau: vec![vec![2.0; q0.len()]; n],
+        quat: vec![[0.0, 0.0, 0.0, 1.0]; n],
+        gyro: vec![[0.0; 3]; n],
+        acc: vec![[0.0, 0.0, 9.81]; n],
+        contact: Some(vec![[false, true]; n]),
+        truth: None,
+    };
+    let mut text = Vec::new();
+    locomotion::hardware::write_csv(&mut text, &tr, &model).unwrap();
+    let text = String::from_utf8(text).unwrap();
+    let good = data.join("good.csv");
+    let bad = data.join("bad.csv");
+    std::fs::write(&good, &text).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut cells: Vec<String> = lines[5].split(',').map(str::to_string).collect();
+    cells[15] = "abc".into(); // q.left_knee_joint
+    lines[5] = cells.join(",");
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+    let import = |files: &[&std::path::Path]| {
+        let mut cmd = Command::new(BIN);
+        cmd.args(["hardware", "import", "--study", &study.to_string()])
+            .args(["--condition", "ours", "--direction", "backward"])
+            .args([
+                "--robot",
+                "g1_sagittal",
+                "--rise-s",
+                "0.1",
+                "--end-margin-s",
+                "0.1",
+            ])
+            .args(["--server", &s.url, "--data", data.to_str().unwrap()])
+            .args(files);
+        cmd.output().unwrap()
+    };
+    let out = import(&[&good, &bad]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("bad.csv: row 6: q.left_knee_joint: `abc` is not a finite number"),
+        "{err}"
+    );
+    assert_eq!(
+        get_json(&url).as_array().unwrap().len(),
+        5,
+        "nothing stored"
+    );
+    let out = import(&[&good]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stored = get_json(&url);
+    let last = &stored.as_array().unwrap()[5];
+    assert_eq!(
+        (&last["condition"], &last["direction"], &last["name"]),
+        (&json!("ours"), &json!("backward"), &json!("good.csv"))
+    );
+    assert!(
+        last["recovery"]["distance"].as_f64().unwrap() > 0.05,
+        "{last}"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}

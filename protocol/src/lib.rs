@@ -301,6 +301,34 @@ pub struct EpisodeBatch<R = serde_json::Value> {
     pub rows: Vec<EpisodeRow<R>>,
 }
 
+/// The commanded directions of hardware traversals (Table hardware).
+pub const TRAVERSAL_DIRECTIONS: [&str; 3] = ["forward", "backward", "lateral"];
+
+/// One hardware traversal as imported: the condition of the study whose
+/// policy walked it, the commanded direction, a name unique within those
+/// (the log's file name), and what the distance recovery found
+/// (`locomotion::hardware::Recovery`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TraversalRow<R = serde_json::Value> {
+    /// Condition id within the study.
+    pub condition: String,
+    /// `forward`, `backward` or `lateral` (left and right pooled).
+    pub direction: String,
+    /// Unique within (condition, direction): importing it again is a no-op.
+    pub name: String,
+    /// The recovery.
+    pub recovery: R,
+}
+
+/// `POST /api/studies/{id}/traversals`: stored whole or not at all.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TraversalBatch<R = serde_json::Value> {
+    /// The traversals.
+    pub rows: Vec<TraversalRow<R>>,
+}
+
 /// `POST /api/worker/runs/{id}/fail`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -50,6 +50,10 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/openapi.json", get(openapi_doc))
         .route("/api/studies", get(list_studies).post(create_study))
         .route("/api/studies/{id}", get(get_study))
+        .route(
+            "/api/studies/{id}/traversals",
+            get(list_traversals).post(add_traversals),
+        )
         .route("/api/studies/{id}/tables", get(list_tables))
         .route("/api/studies/{id}/tables/{name}", get(get_table))
         .route("/api/studies/{id}/figures", get(list_figures))
@@ -329,6 +333,80 @@ fn parse_definition(def: &serde_json::Value) -> Result<(Study, String, &'static 
 /// The header that makes a submission idempotent.
 pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
 
+/// `POST /api/studies/{id}/traversals`: hardware traversals, all stored or
+/// none. Each row's direction, name and recovery are checked here, its
+/// condition against the study in the store's transaction.
+async fn add_traversals(
+    State(s): Shared,
+    _auth: SubmitToken,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Response> {
+    use locomotion::hardware::Recovery;
+    let id = parse_id("study", &id)?;
+    let batch: protocol::TraversalBatch<Recovery> = parse_body(&body)?;
+    if batch.rows.is_empty() {
+        return Err(ServerError::invalid(
+            "rows",
+            "empty; send at least one traversal",
+        ));
+    }
+    for (i, r) in batch.rows.iter().enumerate() {
+        let at = |f: &str| format!("rows[{i}].{f}");
+        if !protocol::TRAVERSAL_DIRECTIONS.contains(&r.direction.as_str()) {
+            return Err(ServerError::invalid(
+                at("direction"),
+                format!(
+                    "`{}` is not one of {}",
+                    r.direction,
+                    protocol::TRAVERSAL_DIRECTIONS.join(", ")
+                ),
+            ));
+        }
+        if r.name.is_empty() {
+            return Err(ServerError::invalid(at("name"), "must not be empty"));
+        }
+        locomotion::spec::check_text(&r.name).map_err(|p| ServerError::invalid(at("name"), p))?;
+        let v = &r.recovery;
+        for (f, x) in [
+            ("recovery.distance", v.distance),
+            ("recovery.seconds", v.seconds),
+            ("recovery.work_pos", v.work_pos),
+            ("recovery.work_neg", v.work_neg),
+            ("recovery.speed", v.speed),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(ServerError::invalid(
+                    at(f),
+                    format!("must be a finite number ≥ 0, got {x}"),
+                ));
+            }
+        }
+    }
+    let (stored, already) = s.store.add_traversals(id, &batch.rows).await?;
+    let status = if stored > 0 {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok((
+        status,
+        axum::Json(json!({ "stored": stored, "already_stored": already })),
+    )
+        .into_response())
+}
+
+/// `GET /api/studies/{id}/traversals`.
+async fn list_traversals(
+    State(s): Shared,
+    _read: ReadAccess,
+    Path(id): Path<String>,
+) -> Result<Response> {
+    let id = parse_id("study", &id)?;
+    s.store.study(id).await?;
+    Ok(axum::Json(s.store.traversals(id).await?).into_response())
+}
+
 async fn create_study(
     State(s): Shared,
     _auth: SubmitToken,
@@ -587,6 +665,7 @@ struct StudyRecords {
     full: Option<String>,
     tilt_pairs: Vec<(String, String)>,
     amp_rewards: std::collections::BTreeMap<String, locomotion::spec::AmpReward>,
+    traversals: Vec<protocol::TraversalRow<locomotion::hardware::Recovery>>,
 }
 
 impl StudyRecords {
@@ -664,6 +743,7 @@ impl StudyRecords {
             full,
             tilt_pairs,
             amp_rewards,
+            traversals: store.traversals(id).await?,
         })
     }
 
@@ -676,6 +756,7 @@ impl StudyRecords {
             full: self.full.as_deref(),
             tilt_pairs: &self.tilt_pairs,
             amp_rewards: &self.amp_rewards,
+            traversals: &self.traversals,
         }
     }
 }

@@ -1073,6 +1073,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         let svg = render("cot_decomp", &labels, &inputs).unwrap().unwrap();
         let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
@@ -1213,6 +1214,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         for (name, _) in FIGURES {
             let svg = render(name, &labels(), &none).unwrap().unwrap();

@@ -71,6 +71,19 @@ pub const ROUTES: &[Route] = &[
     ),
     r(
         "get",
+        "/api/studies/{id}/traversals",
+        "The hardware traversals imported with the study (condition, direction, name, recovery)",
+        Access::Read,
+    ),
+    r(
+        "post",
+        "/api/studies/{id}/traversals",
+        "Import hardware traversals ({rows: [{condition, direction, name, recovery}]}), all \
+         or none; one already stored (same condition, direction, name) is skipped",
+        Access::Submit,
+    ),
+    r(
+        "get",
         "/api/studies/{id}/tables",
         "The tables the study offers, with CSV and LaTeX links",
         Access::Read,

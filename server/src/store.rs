@@ -12,10 +12,12 @@ use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use locomotion::Study;
+use locomotion::hardware::Recovery;
 use locomotion::metrics::EpisodeRecord;
 use locomotion::run::{RunSpec, UpdateLog};
 use protocol::{
     Claim, EpisodeRow, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo, Submitted,
+    TraversalRow,
 };
 use serde_json::Value;
 use sqlx::sqlite::{
@@ -800,6 +802,81 @@ impl Store {
             }
             Ok(new)
         })
+    }
+
+    /// Stores hardware traversals with study `study`, all or none: every
+    /// row's condition must be one of the study's. One already stored (same
+    /// condition, direction and name) is left as it is. Returns (stored
+    /// now, already there).
+    pub async fn add_traversals(
+        &self,
+        study: i64,
+        rows: &[TraversalRow<Recovery>],
+    ) -> Result<(u64, u64)> {
+        let now = self.clock.now_s();
+        write_tx!(self, |tx| {
+            let conditions: Vec<String> =
+                sqlx::query_scalar("SELECT name FROM conditions WHERE study_id = ?")
+                    .bind(study)
+                    .fetch_all(&mut **tx)
+                    .await?;
+            if conditions.is_empty() {
+                return Err(ServerError::not_found("study", study));
+            }
+            let mut new = 0;
+            for (i, r) in rows.iter().enumerate() {
+                if !conditions.contains(&r.condition) {
+                    return Err(ServerError::invalid(
+                        format!("rows[{i}].condition"),
+                        format!(
+                            "`{}` is not a condition of study {study} ({})",
+                            r.condition,
+                            conditions.join(", ")
+                        ),
+                    ));
+                }
+                new += sqlx::query(
+                    "INSERT OR IGNORE INTO traversals (study_id, condition, direction, name, \
+                     data, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+                )
+                .bind(study)
+                .bind(&r.condition)
+                .bind(&r.direction)
+                .bind(&r.name)
+                .bind(json_text(&r.recovery)?)
+                .bind(now)
+                .execute(&mut **tx)
+                .await?
+                .rows_affected();
+            }
+            Ok((new, rows.len() as u64 - new))
+        })
+    }
+
+    /// A study's hardware traversals, in import order.
+    pub async fn traversals(&self, study: i64) -> Result<Vec<TraversalRow<Recovery>>> {
+        let rows = sqlx::query(
+            "SELECT condition, direction, name, data FROM traversals WHERE study_id = ? ORDER BY id",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let name: String = r.try_get("name")?;
+                let data: String = r.try_get("data")?;
+                let recovery = serde_json::from_str(&data).map_err(|e| ServerError::Stored {
+                    what: format!("traversal {name}"),
+                    problem: e.to_string(),
+                })?;
+                Ok(TraversalRow {
+                    condition: r.try_get("condition")?,
+                    direction: r.try_get("direction")?,
+                    name,
+                    recovery,
+                })
+            })
+            .collect()
     }
 
     /// Stores evaluation episodes; one already stored is skipped.

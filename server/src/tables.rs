@@ -150,6 +150,8 @@ pub struct Inputs<'a> {
     pub tilt_pairs: &'a [(String, String)],
     /// How each AMP condition scales r^AMP (`amp_reward`); empty without AMP.
     pub amp_rewards: &'a BTreeMap<String, AmpReward>,
+    /// Hardware traversals imported with the study (Table hardware).
+    pub traversals: &'a [protocol::TraversalRow<locomotion::hardware::Recovery>],
 }
 
 /// The paper's names of tables this module builds under another name
@@ -182,7 +184,7 @@ pub fn needs_curves(name: &str) -> bool {
 }
 
 /// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 18] = [
+pub const TABLES: [(&str, &str); 19] = [
     (
         "appd1",
         "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
@@ -282,6 +284,13 @@ pub const TABLES: [(&str, &str); 18] = [
         "emergence_vs_baseline",
         "Paired crossing-update ratios (baseline / condition: > 1 is earlier) per criterion, \
          with a paired t-test of the crossing updates over seeds",
+    ),
+    (
+        "hardware",
+        "Table hardware: the imported hardware traversals' CoT by AMP level and commanded \
+         direction, Baseline against Ours (the curriculum), pooled over each cell's traversals \
+         (total joint work over m g times the total recovered distance), with the change in \
+         CoT and CoT⁺ (positive: Ours is more efficient) and the traversal counts and metres",
     ),
     (
         "emergence_tilt",
@@ -642,6 +651,7 @@ fn build_table(
         "appd1" => Some(appd1(study, labels, &groups, &speeds, inputs.full)),
         "appd2" => Some(appd2(study, labels, &groups, &speeds, inputs.full)),
         "permanent_tilt" => Some(permanent_tilt(study, labels, &groups, &speeds)),
+        "hardware" => Some(hardware(study, inputs)),
         "apparch" => Some(apparch(study, labels, inputs.episodes)),
         "sim2real" => Some(sim2real(study, labels, inputs)),
         "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
@@ -868,6 +878,94 @@ fn permanent_tilt(
         caption: format!(
             "{study}: each condition against {ref_label} at fixed commanded speeds \
              (across-seed means; changes in % of the reference)"
+        ),
+        columns,
+        rows,
+        ..Default::default()
+    }
+}
+
+/// Table hardware (Sec. IV-E): per AMP level and commanded direction, the
+/// Baseline and Ours conditions of the 2 × 2 design (no curriculum and
+/// curriculum, at that AMP level) over their imported traversals. A cell's
+/// CoT pools its traversals as the paper aggregates its 38 ("258 m of
+/// measured steady-state walking"): ΣW / (m g Σd), W⁺ alone for CoT⁺;
+/// ΔCoT = (Baseline − Ours) / Baseline, positive where Ours is more
+/// efficient, as the paper signs it.
+fn hardware(study: &str, inputs: &Inputs) -> Table {
+    use locomotion::task::{COT_MASS, G};
+    let columns = vec![
+        Column::new("amp", "AMP", 0).grouping(),
+        Column::new("direction", "Direction", 0),
+        Column::new("cot_baseline", "Baseline", 3),
+        Column::new("cot_ours", "Ours", 3),
+        Column::new("cot_change_pct", "$\\Delta\\mathrm{CoT}$", 1),
+        Column::new("cot_pos_change_pct", "$\\Delta\\mathrm{CoT}^{+}$", 1),
+        Column::new("traversals_baseline", "$n$ Baseline", 0).csv_only(),
+        Column::new("traversals_ours", "$n$ Ours", 0).csv_only(),
+        Column::new("metres_baseline", "Baseline [m]", 1).csv_only(),
+        Column::new("metres_ours", "Ours [m]", 1).csv_only(),
+    ];
+    let cell_of = |factors: (bool, bool)| {
+        inputs
+            .factors
+            .iter()
+            .find(|(_, f)| **f == factors)
+            .map(|(id, _)| id.as_str())
+    };
+    // (W⁺ + W⁻, W⁺, distance, count) of a condition's traversals in a direction.
+    let pooled = |condition: Option<&str>, direction: &str| {
+        let mut sum = (0.0, 0.0, 0.0, 0i64);
+        for t in inputs.traversals {
+            if Some(t.condition.as_str()) == condition && t.direction == direction {
+                let r = &t.recovery;
+                sum.0 += r.work_pos + r.work_neg;
+                sum.1 += r.work_pos;
+                sum.2 += r.distance;
+                sum.3 += 1;
+            }
+        }
+        sum
+    };
+    let cot = |(w, _, d, _): (f64, f64, f64, i64)| (d > 0.0).then(|| w / (COT_MASS * G * d));
+    let cot_pos = |(_, w, d, _): (f64, f64, f64, i64)| (d > 0.0).then(|| w / (COT_MASS * G * d));
+    let gain = |base: Option<f64>, ours: Option<f64>| match (base, ours) {
+        (Some(b), Some(o)) if b > 0.0 => Cell::Percent(100.0 * (b - o) / b),
+        _ => Cell::Missing,
+    };
+    let mut rows = Vec::new();
+    for amp in [false, true] {
+        let (base, ours) = (cell_of((false, amp)), cell_of((true, amp)));
+        for direction in protocol::TRAVERSAL_DIRECTIONS {
+            let (b, o) = (pooled(base, direction), pooled(ours, direction));
+            if b.3 == 0 && o.3 == 0 {
+                continue;
+            }
+            let mut label = direction.to_string();
+            label[..1].make_ascii_uppercase();
+            rows.push(vec![
+                Cell::Text(if amp { "Yes" } else { "No" }.into()),
+                Cell::Text(label),
+                number(cot(b)),
+                number(cot(o)),
+                gain(cot(b), cot(o)),
+                gain(cot_pos(b), cot_pos(o)),
+                Cell::Count(b.3),
+                Cell::Count(o.3),
+                Cell::Number(b.2),
+                Cell::Number(o.2),
+            ]);
+        }
+    }
+    let total: f64 = inputs.traversals.iter().map(|t| t.recovery.distance).sum();
+    Table {
+        name: format!("{study}_hardware"),
+        caption: format!(
+            "{study}: hardware cost of transport by direction ({} traversals, {total:.0} m of \
+             recovered steady-state distance). CoT uses total joint work, CoT⁺ positive work \
+             only, pooled over a cell's traversals; positive Δ indicates greater efficiency for \
+             Ours (the curriculum) than Baseline at the same AMP level.",
+            inputs.traversals.len()
         ),
         columns,
         rows,
@@ -1734,6 +1832,7 @@ mod tests {
                 full: None,
                 tilt_pairs: &[],
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
             },
         )
         .unwrap();
@@ -1775,6 +1874,7 @@ mod tests {
                 full: None,
                 tilt_pairs: &[],
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
             },
         )
         .unwrap();
@@ -1801,6 +1901,7 @@ mod tests {
                     full: None,
                     tilt_pairs: &[],
                     amp_rewards: &BTreeMap::new(),
+                    traversals: &[],
                 }
             )
             .is_none()
@@ -1821,6 +1922,7 @@ mod tests {
             full,
             tilt_pairs: &[],
             amp_rewards: &NO_AMP,
+            traversals: &[],
         }
     }
 
@@ -2074,6 +2176,7 @@ mod tests {
                 full: None,
                 tilt_pairs: &[],
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
             },
         )
         .unwrap();
@@ -2142,6 +2245,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         let t = build("emergence", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -2169,6 +2273,7 @@ mod tests {
             &Inputs {
                 tilt_pairs: &pairs,
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
                 ..inputs
             },
         )
@@ -2210,6 +2315,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         let t = build("speed_matched", "forward", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2, "{t:?}");
@@ -2263,6 +2369,7 @@ mod tests {
                 full: None,
                 tilt_pairs: &[],
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
             },
         )
         .unwrap();
@@ -2318,6 +2425,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         let t = build("joint_phase", "omni", &labels(), &inputs).unwrap();
         assert_eq!(t.rows.len(), 2);
@@ -2387,6 +2495,7 @@ mod tests {
                 full: None,
                 tilt_pairs: &[],
                 amp_rewards: &BTreeMap::new(),
+                traversals: &[],
             },
         )
         .unwrap();
@@ -2476,6 +2585,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
         };
         let t = build("factorial", "omni", &labels, &inputs).unwrap();
         let expect = [-4.0, -10.0, -17.0, -14.0, -3.0];
@@ -2537,6 +2647,7 @@ mod tests {
             full: None,
             tilt_pairs: &[],
             amp_rewards: &amp,
+            traversals: &[],
         };
         let t = build("factorial", "omni", &labels, &inputs).unwrap();
         for (row, want) in t.rows.iter().zip([-4.0, -10.0, -17.0, -14.0, -3.0]) {
@@ -2594,6 +2705,7 @@ mod tests {
         let inputs = Inputs {
             episodes: &forward_only,
             amp_rewards: &BTreeMap::new(),
+            traversals: &[],
             ..inputs
         };
         let t = build("factorial", "forward", &labels, &inputs).unwrap();
