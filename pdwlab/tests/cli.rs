@@ -517,3 +517,48 @@ fn the_crate_graph_keeps_its_layers() {
         "the check reads the graph"
     );
 }
+
+#[test]
+fn a_walking_policy_s_simulated_traversals_recover_their_distance() {
+    // The fixture walks at 1.0 m/s (its README); the paper recovers 91–100 %
+    // of the true distance on simulated logs, the issue asks ≥ 90 %.
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/flat-walker");
+    let d = scratch("walker-logs");
+    let logs = d.join("logs");
+    let (ok, _, err) = pdwlab(&[
+        "eval",
+        "--run",
+        fixture,
+        "--speed",
+        "1.0",
+        "--episodes",
+        "2",
+        "--threads",
+        "1",
+        "--log-hardware-format",
+        logs.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    for contact in [None, Some("--ignore-contact")] {
+        let mut args = vec!["hardware", "recover", "--robot", "g1_sagittal", "--json"];
+        args.extend(contact);
+        let files: Vec<String> = (0..2)
+            .map(|i| {
+                logs.join(format!("episode-{i:03}.csv"))
+                    .display()
+                    .to_string()
+            })
+            .collect();
+        args.extend(files.iter().map(String::as_str));
+        let (ok, out, err) = pdwlab(&args);
+        assert!(ok, "{err}");
+        for line in out.lines() {
+            let r = json(line);
+            let f = r["recovered_fraction"].as_f64().unwrap();
+            assert!((0.9..=1.1).contains(&f), "{contact:?}: {r}");
+            assert!(r["distance"].as_f64().unwrap() > 10.0, "{r}");
+            assert!(r["cot"].as_f64().is_some(), "{r}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(d);
+}

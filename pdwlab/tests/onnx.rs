@@ -156,7 +156,18 @@ fn an_exported_policy_carries_what_the_robot_needs_and_runs_in_onnx_runtime_as_i
         let _ = std::fs::remove_dir_all(&dir);
         return;
     }
-    for file in [&mlp_file, &lstm_file] {
+    // And the walking laptop policy of the fixture (a trained normaliser).
+    let walker = dir.join("walker.onnx");
+    pdwlab(&[
+        "export-policy",
+        "--run",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/flat-walker"),
+        "-o",
+        walker.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]);
+    for file in [&mlp_file, &lstm_file, &walker] {
         let out = Command::new("python3")
             .arg(check_script())
             .arg(file)
