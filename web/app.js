@@ -213,7 +213,42 @@ async function buildResults(study, tables) {
       );
     }),
   );
-  return el("div", { id: "results" }, el("h3", {}, "Results"), el("div", { class: "figures" }, ...figNodes), el("h3", {}, "Tables"), ...tableNodes);
+  // Hardware traversals imported with the study (`pdwlab hardware import`).
+  const traversals = await api(`/api/studies/${study.id}/traversals`);
+  const fmt = (x, d) => (x === null || x === undefined ? "–" : num(x, d));
+  const hardware = traversals.length
+    ? [
+        el("h3", {}, "Hardware traversals"),
+        el(
+          "section",
+          { class: "traversals", "data-traversals": String(traversals.length) },
+          el(
+            "table",
+            { class: "result" },
+            el("thead", {}, el("tr", {}, ...["Condition", "Direction", "Log", "Distance [m]", "Speed [m/s]", "CoT", "CoT⁺", "Contact"].map((h) => el("th", {}, h)))),
+            el(
+              "tbody",
+              {},
+              ...traversals.map((t) =>
+                el(
+                  "tr",
+                  {},
+                  el("td", {}, t.condition),
+                  el("td", {}, t.direction),
+                  el("td", {}, t.name),
+                  el("td", {}, fmt(t.recovery.distance, 2)),
+                  el("td", {}, fmt(t.recovery.speed, 3)),
+                  el("td", {}, fmt(t.recovery.cot, 3)),
+                  el("td", {}, fmt(t.recovery.cot_pos, 3)),
+                  el("td", {}, t.recovery.logged_contact ? "logged" : "from foot height"),
+                ),
+              ),
+            ),
+          ),
+        ),
+      ]
+    : [];
+  return el("div", { id: "results" }, el("h3", {}, "Results"), el("div", { class: "figures" }, ...figNodes), el("h3", {}, "Tables"), ...tableNodes, ...hardware);
 }
 
 // A line plot of one logged quantity against the update index; `key` is a

@@ -71,6 +71,28 @@ fn the_dashboard_shows_progress_live_and_its_figures_and_downloads_match_the_exp
     wait_until("the study to finish", Duration::from_secs(120), || {
         all_ended(&s, study.parse().unwrap())
     });
+    // Hardware traversals imported with the study: Table hardware has rows,
+    // and the page lists them.
+    let rows: Vec<serde_json::Value> = [
+        ("flat", "a.csv", 6.0),
+        ("flat", "b.csv", 7.0),
+        ("slope-vb-pw", "c.csv", 8.0),
+    ]
+    .iter()
+    .map(|(condition, name, d)| {
+        serde_json::json!({ "condition": condition, "direction": "forward", "name": name,
+                "recovery": { "steps": 500, "seconds": 10.0, "distance": d, "true_distance": null,
+                    "recovered_fraction": null, "logged_contact": true, "work_pos": 150.0,
+                    "work_neg": 60.0, "cot": 0.4, "cot_pos": 0.3, "speed": d / 10.0 } })
+    })
+    .collect();
+    let (status, text) = call(
+        "post",
+        &format!("{}/api/studies/{study}/traversals", s.url),
+        Some(&s.token("submit")),
+        Some(serde_json::json!({ "rows": rows }).to_string().as_bytes()),
+    );
+    assert_eq!(status, 201, "{text}");
     // What `pdwlab export` prints, for the downloads to be compared with.
     let exports = data.join("exports");
     std::fs::create_dir_all(&exports).unwrap();

@@ -7,7 +7,8 @@
 //   node dashboard.mjs results URL STUDY EXPORT_DIR SHOT_DIR
 //     Once every run has succeeded: the grid shows them so, each results
 //     figure is an <svg> with its series, every table is rendered, and each
-//     CSV and LaTeX download equals `pdwlab export` (EXPORT_DIR/NAME.FORMAT).
+//     CSV and LaTeX download equals `pdwlab export` (EXPORT_DIR/NAME.FORMAT);
+//     the hardware traversals imported with the study are listed.
 //     Screenshots of each page go to SHOT_DIR.
 //
 // Prints one line per check; exits 1 on the first failure.
@@ -149,6 +150,10 @@ try {
         check(saved === printed, `table ${t.name}: the ${ext} download equals pdwlab export (${saved.length} bytes)`);
       }
     }
+    // The imported hardware traversals, one row each.
+    const traversals = await json(`/api/studies/${study}/traversals`);
+    const listed = await page.$$eval("section[data-traversals] tbody tr", (trs) => trs.map((tr) => tr.children[2].textContent));
+    check(traversals.length > 0 && listed.length === traversals.length && traversals.every((t) => listed.includes(t.name)), `the ${traversals.length} hardware traversals are listed`);
     await page.screenshot({ path: join(shotDir, "study.png"), fullPage: true });
     const run = runs[0].id;
     await page.goto(`${base}/#/run/${run}`);
