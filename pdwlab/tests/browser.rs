@@ -71,12 +71,13 @@ fn the_dashboard_shows_progress_live_and_its_figures_and_downloads_match_the_exp
     wait_until("the study to finish", Duration::from_secs(120), || {
         all_ended(&s, study.parse().unwrap())
     });
-    // Hardware traversals imported with the study: Table hardware has rows,
-    // and the page lists them.
+    // Hardware traversals imported with the study: Table hardware has a row
+    // (Flat against Flat + VB, the first condition with the curriculum),
+    // Fig. hardware_improvement its bars, and the page lists them.
     let rows: Vec<serde_json::Value> = [
         ("flat", "a.csv", 6.0),
         ("flat", "b.csv", 7.0),
-        ("slope-vb-pw", "c.csv", 8.0),
+        ("flat-vb", "c.csv", 8.0),
     ]
     .iter()
     .map(|(condition, name, d)| {

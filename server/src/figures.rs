@@ -20,7 +20,7 @@ use crate::store::StudyEpisode;
 use crate::tables::{Inputs, Selection, finite};
 
 /// Figures every study offers: (name, what it shows).
-pub const FIGURES: [(&str, &str); 5] = [
+pub const FIGURES: [(&str, &str); 6] = [
     (
         "cot_decomp",
         "CoT by commanded speed, each bar split into CoT⁺ (dark) and CoT⁻ (light), error bars \
@@ -41,6 +41,12 @@ pub const FIGURES: [(&str, &str); 5] = [
         "Sagittal ankle, knee and hip power over the stride (touchdown to touchdown), \
          speed-matched over 0.5–1.4 m/s, mean ± s.d. over seeds, toe-off marked \
          (Fig. joint_power_phase)",
+    ),
+    (
+        "hardware_improvement",
+        "Improvement of Ours over Baseline on hardware by commanded direction: ΔCoT (solid) \
+         and ΔCoT⁺ (light), without AMP (green) and with AMP (red); positive is more \
+         efficient for Ours, distances recovered from onboard sensing (Fig. real (b))",
     ),
     (
         "joint_work_share",
@@ -124,6 +130,7 @@ pub fn render(
         "tilt_sweep" => draw_tilt_sweep(&tilt_sweep_data(labels, inputs.tilts, inputs.episodes)),
         "joint_power_phase" => draw_joint_power(labels, &joint_power_data(labels, inputs.episodes)),
         "joint_work_share" => draw_work_share(&work_share_data(labels, inputs.episodes)),
+        "hardware_improvement" => draw_hardware(&crate::tables::hardware_cells(inputs)),
         _ => return None,
     })
 }
@@ -1002,6 +1009,87 @@ pub fn draw_work_share(rows: &[ShareRow]) -> Result<String, DrawError> {
     })
 }
 
+/// Fig. real (b): per direction, ΔCoT and ΔCoT⁺ of Ours against Baseline
+/// without and with AMP (green and red, as the paper colours them; ΔCoT⁺,
+/// hatched in the paper, is the lighter bar here).
+pub fn draw_hardware(cells: &[crate::tables::HardwareCell]) -> Result<String, DrawError> {
+    use crate::tables::efficiency_gain;
+    // (direction index, AMP, ΔCoT, ΔCoT⁺) of the cells with both conditions.
+    let bars: Vec<(usize, bool, f64, f64)> = cells
+        .iter()
+        .filter_map(|c| {
+            let d = protocol::TRAVERSAL_DIRECTIONS
+                .iter()
+                .position(|x| *x == c.direction)?;
+            let total = efficiency_gain(c.baseline.cot(), c.ours.cot())?;
+            let pos = efficiency_gain(c.baseline.cot_pos(), c.ours.cot_pos())?;
+            Some((d, c.amp, total, pos))
+        })
+        .collect();
+    let span = bars
+        .iter()
+        .flat_map(|b| [b.2.abs(), b.3.abs()])
+        .fold(5.0f64, f64::max)
+        * 1.2;
+    svg(800, 420, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                "Hardware: improvement of Ours over Baseline",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..3f64, -span..span)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(7)
+            .x_label_formatter(&|x| {
+                let k = x - 0.5;
+                if (k - k.round()).abs() < 1e-6 && (0.0..3.0).contains(&k) {
+                    ["Forward", "Backward", "Lateral"][k.round() as usize].to_string()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("improvement [%]")
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(0.0, 0.0), (3.0, 0.0)],
+                BLACK,
+            )))
+            .map_err(err)?;
+        for (amp, name, c) in [
+            (false, "No AMP", RGBColor(46, 125, 50)),
+            (true, "AMP", RGBColor(198, 40, 40)),
+        ] {
+            let offset = if amp { 0.5 } else { 0.1 };
+            chart
+                .draw_series(bars.iter().filter(|b| b.1 == amp).flat_map(|b| {
+                    let x = b.0 as f64 + offset;
+                    [
+                        Rectangle::new([(x, 0.0), (x + 0.18, b.2)], c.filled()),
+                        Rectangle::new([(x + 0.2, 0.0), (x + 0.38, b.3)], c.mix(0.4).filled()),
+                    ]
+                }))
+                .map_err(err)?
+                .label(name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1202,6 +1290,70 @@ mod tests {
         assert!((rows[0].shares[0].mean - 10.0).abs() < 1e-12);
         let svg = draw_work_share(&rows).unwrap();
         assert!(svg.contains("Knee") && svg.contains("Human walking"));
+    }
+
+    #[test]
+    fn the_hardware_figure_draws_each_cell_s_two_gains() {
+        use locomotion::hardware::Recovery;
+        use protocol::TraversalRow;
+        let factors: BTreeMap<String, (bool, bool)> = [
+            ("baseline", (false, false)),
+            ("ours", (true, false)),
+            ("baseline-amp", (false, true)),
+            ("ours-amp", (true, true)),
+        ]
+        .iter()
+        .map(|(k, f)| (k.to_string(), *f))
+        .collect();
+        let t = |condition: &str, direction: &str, work_pos: f64, work_neg: f64| TraversalRow {
+            condition: condition.into(),
+            direction: direction.into(),
+            name: format!("{condition}-{direction}"),
+            recovery: Recovery {
+                distance: 10.0,
+                work_pos,
+                work_neg,
+                ..Recovery::default()
+            },
+        };
+        let traversals = vec![
+            t("baseline", "forward", 200.0, 100.0),
+            t("ours", "forward", 150.0, 90.0),
+            t("baseline-amp", "lateral", 100.0, 50.0),
+            t("ours-amp", "lateral", 80.0, 40.0),
+            // Ours alone in a direction: a table row, no bars.
+            t("ours", "backward", 100.0, 50.0),
+        ];
+        let inputs = Inputs {
+            episodes: &[],
+            curves: &[],
+            tilts: &BTreeMap::new(),
+            factors: &factors,
+            full: None,
+            tilt_pairs: &[],
+            amp_rewards: &BTreeMap::new(),
+            traversals: &traversals,
+        };
+        let cells = crate::tables::hardware_cells(&inputs);
+        let keys: Vec<(bool, &str)> = cells.iter().map(|c| (c.amp, c.direction)).collect();
+        assert_eq!(
+            keys,
+            [(false, "forward"), (false, "backward"), (true, "lateral")]
+        );
+        let gain = |c: &crate::tables::HardwareCell| {
+            crate::tables::efficiency_gain(c.baseline.cot(), c.ours.cot()).unwrap()
+        };
+        assert!((gain(&cells[0]) - 20.0).abs() < 1e-9);
+        assert!((gain(&cells[2]) - 20.0).abs() < 1e-9);
+        let svg = draw_hardware(&cells).unwrap();
+        for label in ["No AMP", "AMP", "Forward", "Lateral"] {
+            assert!(svg.contains(label), "{label}");
+        }
+        // Two cells with both conditions, two bars each, and two legend keys.
+        assert_eq!(
+            svg.matches("<rect").count() - draw_hardware(&[]).unwrap().matches("<rect").count(),
+            4
+        );
     }
 
     #[test]

@@ -885,15 +885,102 @@ fn permanent_tilt(
     }
 }
 
-/// Table hardware (Sec. IV-E): per AMP level and commanded direction, the
-/// Baseline and Ours conditions of the 2 × 2 design (no curriculum and
-/// curriculum, at that AMP level) over their imported traversals. A cell's
-/// CoT pools its traversals as the paper aggregates its 38 ("258 m of
-/// measured steady-state walking"): ΣW / (m g Σd), W⁺ alone for CoT⁺;
-/// ΔCoT = (Baseline − Ours) / Baseline, positive where Ours is more
-/// efficient, as the paper signs it.
+/// One (AMP level, direction) cell of Table hardware and Fig. real (b): the
+/// Baseline and Ours conditions' traversals there, pooled.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HardwareCell {
+    /// With the motion prior.
+    pub amp: bool,
+    /// `forward`, `backward` or `lateral`.
+    pub direction: &'static str,
+    /// Baseline (no curriculum at this AMP level).
+    pub baseline: Pooled,
+    /// Ours (the curriculum at this AMP level).
+    pub ours: Pooled,
+}
+
+/// A condition's traversals in one direction, summed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pooled {
+    /// Traversals.
+    pub count: i64,
+    /// Σ (W⁺ + W⁻) [J].
+    pub work: f64,
+    /// Σ W⁺ [J].
+    pub work_pos: f64,
+    /// Σ d [m].
+    pub distance: f64,
+}
+
+impl Pooled {
+    /// ΣW / (m g Σd): the paper aggregates its traversals so ("38
+    /// traversals and 258 m of measured steady-state walking").
+    pub fn cot(&self) -> Option<f64> {
+        use locomotion::task::{COT_MASS, G};
+        (self.distance > 0.0).then(|| self.work / (COT_MASS * G * self.distance))
+    }
+
+    /// ΣW⁺ / (m g Σd).
+    pub fn cot_pos(&self) -> Option<f64> {
+        use locomotion::task::{COT_MASS, G};
+        (self.distance > 0.0).then(|| self.work_pos / (COT_MASS * G * self.distance))
+    }
+}
+
+/// (Baseline − Ours) / Baseline in %: positive where Ours is more
+/// efficient, as Table hardware and Fig. real (b) sign it.
+pub fn efficiency_gain(baseline: Option<f64>, ours: Option<f64>) -> Option<f64> {
+    match (baseline, ours) {
+        (Some(b), Some(o)) if b > 0.0 => Some(100.0 * (b - o) / b),
+        _ => None,
+    }
+}
+
+/// The cells of Table hardware that have traversals, AMP level then
+/// direction: Baseline and Ours are the 2 × 2 design's conditions without
+/// and with the curriculum at that AMP level.
+pub fn hardware_cells(inputs: &Inputs) -> Vec<HardwareCell> {
+    let condition_of = |factors: (bool, bool)| {
+        inputs
+            .factors
+            .iter()
+            .find(|(_, f)| **f == factors)
+            .map(|(id, _)| id.as_str())
+    };
+    let pooled = |condition: Option<&str>, direction: &str| {
+        let mut p = Pooled::default();
+        for t in inputs.traversals {
+            if Some(t.condition.as_str()) == condition && t.direction == direction {
+                p.count += 1;
+                p.work += t.recovery.work_pos + t.recovery.work_neg;
+                p.work_pos += t.recovery.work_pos;
+                p.distance += t.recovery.distance;
+            }
+        }
+        p
+    };
+    let mut cells = Vec::new();
+    for amp in [false, true] {
+        let (base, ours) = (condition_of((false, amp)), condition_of((true, amp)));
+        for direction in protocol::TRAVERSAL_DIRECTIONS {
+            let cell = HardwareCell {
+                amp,
+                direction,
+                baseline: pooled(base, direction),
+                ours: pooled(ours, direction),
+            };
+            if cell.baseline.count + cell.ours.count > 0 {
+                cells.push(cell);
+            }
+        }
+    }
+    cells
+}
+
+/// Table hardware (Sec. IV-E): per AMP level and commanded direction,
+/// Baseline and Ours over their imported traversals, pooled
+/// ([`Pooled::cot`]), with ΔCoT and ΔCoT⁺ ([`efficiency_gain`]).
 fn hardware(study: &str, inputs: &Inputs) -> Table {
-    use locomotion::task::{COT_MASS, G};
     let columns = vec![
         Column::new("amp", "AMP", 0).grouping(),
         Column::new("direction", "Direction", 0),
@@ -906,57 +993,27 @@ fn hardware(study: &str, inputs: &Inputs) -> Table {
         Column::new("metres_baseline", "Baseline [m]", 1).csv_only(),
         Column::new("metres_ours", "Ours [m]", 1).csv_only(),
     ];
-    let cell_of = |factors: (bool, bool)| {
-        inputs
-            .factors
-            .iter()
-            .find(|(_, f)| **f == factors)
-            .map(|(id, _)| id.as_str())
-    };
-    // (W⁺ + W⁻, W⁺, distance, count) of a condition's traversals in a direction.
-    let pooled = |condition: Option<&str>, direction: &str| {
-        let mut sum = (0.0, 0.0, 0.0, 0i64);
-        for t in inputs.traversals {
-            if Some(t.condition.as_str()) == condition && t.direction == direction {
-                let r = &t.recovery;
-                sum.0 += r.work_pos + r.work_neg;
-                sum.1 += r.work_pos;
-                sum.2 += r.distance;
-                sum.3 += 1;
-            }
-        }
-        sum
-    };
-    let cot = |(w, _, d, _): (f64, f64, f64, i64)| (d > 0.0).then(|| w / (COT_MASS * G * d));
-    let cot_pos = |(_, w, d, _): (f64, f64, f64, i64)| (d > 0.0).then(|| w / (COT_MASS * G * d));
-    let gain = |base: Option<f64>, ours: Option<f64>| match (base, ours) {
-        (Some(b), Some(o)) if b > 0.0 => Cell::Percent(100.0 * (b - o) / b),
-        _ => Cell::Missing,
-    };
-    let mut rows = Vec::new();
-    for amp in [false, true] {
-        let (base, ours) = (cell_of((false, amp)), cell_of((true, amp)));
-        for direction in protocol::TRAVERSAL_DIRECTIONS {
-            let (b, o) = (pooled(base, direction), pooled(ours, direction));
-            if b.3 == 0 && o.3 == 0 {
-                continue;
-            }
-            let mut label = direction.to_string();
+    let percent = |x: Option<f64>| x.map_or(Cell::Missing, Cell::Percent);
+    let rows = hardware_cells(inputs)
+        .iter()
+        .map(|c| {
+            let (b, o) = (&c.baseline, &c.ours);
+            let mut label = c.direction.to_string();
             label[..1].make_ascii_uppercase();
-            rows.push(vec![
-                Cell::Text(if amp { "Yes" } else { "No" }.into()),
+            vec![
+                Cell::Text(if c.amp { "Yes" } else { "No" }.into()),
                 Cell::Text(label),
-                number(cot(b)),
-                number(cot(o)),
-                gain(cot(b), cot(o)),
-                gain(cot_pos(b), cot_pos(o)),
-                Cell::Count(b.3),
-                Cell::Count(o.3),
-                Cell::Number(b.2),
-                Cell::Number(o.2),
-            ]);
-        }
-    }
+                number(b.cot()),
+                number(o.cot()),
+                percent(efficiency_gain(b.cot(), o.cot())),
+                percent(efficiency_gain(b.cot_pos(), o.cot_pos())),
+                Cell::Count(b.count),
+                Cell::Count(o.count),
+                Cell::Number(b.distance),
+                Cell::Number(o.distance),
+            ]
+        })
+        .collect();
     let total: f64 = inputs.traversals.iter().map(|t| t.recovery.distance).sum();
     Table {
         name: format!("{study}_hardware"),

@@ -123,6 +123,7 @@ try {
       tilt_sweep: ["W⁺/d", "(W⁺ + W⁻)/d", ...labels],
       joint_power_phase: ["Ankle pitch", "Knee", "Hip pitch", ...labels],
       joint_work_share: ["Ankle pitch", "Knee", "Hip pitch", "Human walking (reference)"],
+      hardware_improvement: ["No AMP", "Forward"],
     };
     const figures = await json(`/api/studies/${study}/figures`);
     check(figures.length === Object.keys(expected).length, `${figures.length} figures offered`);
