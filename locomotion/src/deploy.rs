@@ -5,12 +5,12 @@
 
 use std::path::Path;
 
-use rl::{Policy, VecEnv};
+use rl::VecEnv;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{LocoError, Result};
 use crate::run::{Protocol, RunDir, RunSpec};
-use crate::task::{ACTION_SCALE, LocomotionEnv, TaskOptions, observation_terms};
+use crate::task::{ACTION_SCALE, observation_terms};
 
 fn list<T: ToString>(values: impl IntoIterator<Item = T>) -> String {
     values
@@ -129,26 +129,16 @@ pub fn record_actor(
             problem: "must be at least 1".into(),
         });
     }
-    let protocol = Protocol::FixedSpeed(speed);
-    let robot = spec.robot()?;
-    let mut env = LocomotionEnv::new(
-        &robot,
-        &spec.condition,
-        TaskOptions {
-            envs,
-            seed: 0x0DD5,
-            threads,
-            history: spec.scale.history,
-            episode_seconds: spec.scale.eval_episode_seconds,
-            guidance: false,
-            fixed_commands: Some(protocol.commands(envs, 0)),
-            record_strides: false,
-            randomization: protocol.randomization(),
-            engine: spec.engine()?,
-            amp: None,
-        },
+    let (mut env, mut policy) = crate::run::evaluation_setup(
+        &spec,
+        &rd,
+        Protocol::FixedSpeed(speed),
+        envs,
+        0x0DD5,
+        0,
+        threads,
+        false,
     )?;
-    let mut policy = Policy::load(&rd.checkpoint())?;
     let mut rec = ActorRecording {
         envs,
         steps,
@@ -167,12 +157,7 @@ pub fn record_actor(
             break;
         }
         let out = env.step(&actions)?;
-        let done: Vec<bool> = out
-            .terminated
-            .iter()
-            .zip(&out.truncated)
-            .map(|(a, b)| *a || *b)
-            .collect();
+        let done = out.ended();
         policy.reset_done(&done)?;
         rec.reset.extend(&done);
         obs = out.obs;

@@ -577,7 +577,7 @@ pub fn recover(tr: &Traversal, model: &Model, opts: &RecoveryOptions) -> Result<
 /// contact and the base's true position as the optional columns.
 pub fn simulate(dir: &Path, speed: f64, episodes: usize, threads: usize) -> Result<Vec<Traversal>> {
     use crate::run::{Protocol, RunDir};
-    use crate::task::{LocomotionEnv, TaskOptions};
+    use crate::task::LocomotionEnv;
     use rl::VecEnv;
     let rd = RunDir::new(dir);
     let spec = rd.read_spec()?;
@@ -588,26 +588,16 @@ pub fn simulate(dir: &Path, speed: f64, episodes: usize, threads: usize) -> Resu
             problem: "must be at least 1".into(),
         });
     }
-    let protocol = Protocol::FixedSpeed(speed);
-    let robot = spec.robot()?;
-    let mut env = LocomotionEnv::new(
-        &robot,
-        &spec.condition,
-        TaskOptions {
-            envs: episodes,
-            seed: 0x4A4D,
-            threads,
-            history: spec.scale.history,
-            episode_seconds: spec.scale.eval_episode_seconds,
-            guidance: false,
-            fixed_commands: Some(protocol.commands(episodes, 0)),
-            record_strides: false,
-            randomization: protocol.randomization(),
-            engine: spec.engine()?,
-            amp: None,
-        },
+    let (mut env, mut policy) = crate::run::evaluation_setup(
+        &spec,
+        &rd,
+        Protocol::FixedSpeed(speed),
+        episodes,
+        0x4A4D,
+        0,
+        threads,
+        false,
     )?;
-    let mut policy = rl::Policy::load(&rd.checkpoint())?;
     let dt = sim::env::SimConfig::default().control_dt() as f64;
     let mut out: Vec<Traversal> = (0..episodes)
         .map(|_| Traversal {
@@ -657,24 +647,19 @@ pub fn simulate(dir: &Path, speed: f64, episodes: usize, threads: usize) -> Resu
     for step in 1..=limit {
         let actions = policy.act(&obs)?;
         let o = env.step(&actions)?;
+        let ended = o.ended();
         for i in 0..episodes {
             if !open[i] {
                 continue;
             }
-            if o.terminated[i] || o.truncated[i] {
+            if ended[i] {
                 // The frame is the next episode's start: the traversal ends here.
                 open[i] = false;
             } else {
                 record(&mut out[i], &env, i, step, &mut velocity[i]);
             }
         }
-        let done: Vec<bool> = o
-            .terminated
-            .iter()
-            .zip(&o.truncated)
-            .map(|(a, b)| *a || *b)
-            .collect();
-        policy.reset_done(&done)?;
+        policy.reset_done(&ended)?;
         obs = o.obs;
         if open.iter().all(|o| !o) {
             break;

@@ -663,6 +663,54 @@ pub struct EvalReport {
     pub records: Vec<EpisodeSummary>,
 }
 
+/// The environments and the policy of an evaluation rollout of the run in
+/// `rd` under `protocol` (nominal dynamics, guidance off; the protocol's
+/// commands drawn from `command_seed`, the environments from `env_seed`):
+/// `evaluate`, the deploy-side recording and the simulated hardware logs
+/// all start here, so they see the same task. A checkpoint whose sizes
+/// are not the task's is refused.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn evaluation_setup(
+    spec: &RunSpec,
+    rd: &RunDir,
+    protocol: Protocol,
+    envs: usize,
+    env_seed: u64,
+    command_seed: u64,
+    threads: usize,
+    record_strides: bool,
+) -> Result<(LocomotionEnv, Policy)> {
+    let robot = spec.robot()?;
+    let env = LocomotionEnv::new(
+        &robot,
+        &spec.condition,
+        TaskOptions {
+            envs,
+            seed: env_seed,
+            threads,
+            history: spec.scale.history,
+            episode_seconds: spec.scale.eval_episode_seconds,
+            guidance: false,
+            fixed_commands: Some(protocol.commands(envs, command_seed)),
+            record_strides,
+            randomization: protocol.randomization(),
+            engine: spec.engine()?,
+            amp: None,
+        },
+    )?;
+    let policy = Policy::load(&rd.checkpoint())?;
+    if policy.obs_dim() != env.obs_dim() || policy.action_dim() != env.action_dim() {
+        return Err(LocoError::Unsupported(format!(
+            "checkpoint expects {} observations and {} actions, the task has {} and {}",
+            policy.obs_dim(),
+            policy.action_dim(),
+            env.obs_dim(),
+            env.action_dim()
+        )));
+    }
+    Ok((env, policy))
+}
+
 /// Evaluates the latest checkpoint of run `dir` under `protocol` over
 /// `episodes` episodes (one per environment), guidance off, recording each
 /// episode's strides (App. C).
@@ -698,34 +746,16 @@ pub fn evaluate(
             problem: "must be a number".into(),
         });
     }
-    let robot = spec.robot()?;
-    let mut env = LocomotionEnv::new(
-        &robot,
-        &spec.condition,
-        TaskOptions {
-            envs: episodes,
-            seed: seed ^ 0xE7A1_0000,
-            threads,
-            history: spec.scale.history,
-            episode_seconds: spec.scale.eval_episode_seconds,
-            guidance: false,
-            fixed_commands: Some(protocol.commands(episodes, seed)),
-            record_strides: true,
-            randomization: protocol.randomization(),
-            engine: spec.engine()?,
-            amp: None,
-        },
+    let (mut env, mut policy) = evaluation_setup(
+        &spec,
+        &rd,
+        protocol,
+        episodes,
+        seed ^ 0xE7A1_0000,
+        seed,
+        threads,
+        true,
     )?;
-    let mut policy = Policy::load(&rd.checkpoint())?;
-    if policy.obs_dim() != env.obs_dim() || policy.action_dim() != env.action_dim() {
-        return Err(LocoError::Unsupported(format!(
-            "checkpoint expects {} observations and {} actions, the task has {} and {}",
-            policy.obs_dim(),
-            policy.action_dim(),
-            env.obs_dim(),
-            env.action_dim()
-        )));
-    }
     let mut records: Vec<Option<EpisodeSummary>> = vec![None; episodes];
     let mut obs = env.observe().0;
     let limit = env.episode_steps() as usize + 1;
@@ -766,13 +796,7 @@ pub fn evaluate(
                 records[i] = Some(e);
             }
         }
-        let done: Vec<bool> = out
-            .terminated
-            .iter()
-            .zip(&out.truncated)
-            .map(|(a, b)| *a || *b)
-            .collect();
-        policy.reset_done(&done)?;
+        policy.reset_done(&out.ended())?;
         obs = out.obs;
         if records.iter().all(Option::is_some) {
             break;

@@ -504,6 +504,31 @@ enum ClipsCommand {
     },
 }
 
+/// The distance recovery's settings, shared by `hardware recover` and
+/// `hardware import` (defaults: `RecoveryOptions::default()`).
+#[derive(clap::Args)]
+struct RecoveryArgs {
+    /// Seconds dropped at the start (the rise to steady walking).
+    #[arg(long, default_value_t = locomotion::hardware::RecoveryOptions::default().rise_s)]
+    rise_s: f64,
+    /// Seconds dropped at the end.
+    #[arg(long, default_value_t = locomotion::hardware::RecoveryOptions::default().end_margin_s)]
+    end_margin_s: f64,
+    /// Without contact flags: a foot within this of the lower one is in contact [m].
+    #[arg(long, default_value_t = locomotion::hardware::RecoveryOptions::default().contact_height)]
+    contact_height: f64,
+}
+
+impl RecoveryArgs {
+    fn options(&self) -> locomotion::hardware::RecoveryOptions {
+        locomotion::hardware::RecoveryOptions {
+            rise_s: self.rise_s,
+            end_margin_s: self.end_margin_s,
+            contact_height: self.contact_height,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum HardwareCommand {
     /// Recover each traversal's distance by stance-foot kinematic odometry
@@ -516,15 +541,8 @@ enum HardwareCommand {
         /// The robot they were logged on (g1_29dof, g1_12dof, g1_sagittal or a TOML file).
         #[arg(long)]
         robot: String,
-        /// Seconds dropped at the start (the rise to steady walking).
-        #[arg(long, default_value_t = 2.0)]
-        rise_s: f64,
-        /// Seconds dropped at the end.
-        #[arg(long, default_value_t = 1.0)]
-        end_margin_s: f64,
-        /// Without contact flags: a foot within this of the lower one is in contact [m].
-        #[arg(long, default_value_t = 0.02)]
-        contact_height: f64,
+        #[command(flatten)]
+        recovery: RecoveryArgs,
         /// Ignore logged contact flags and detect contact from foot height.
         #[arg(long)]
         ignore_contact: bool,
@@ -546,20 +564,13 @@ enum HardwareCommand {
         #[arg(long)]
         condition: String,
         /// Commanded direction.
-        #[arg(long, value_parser = ["forward", "backward", "lateral"])]
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(protocol::TRAVERSAL_DIRECTIONS))]
         direction: String,
         /// The robot they were logged on.
         #[arg(long, default_value = "g1_29dof")]
         robot: String,
-        /// Seconds dropped at the start.
-        #[arg(long, default_value_t = 2.0)]
-        rise_s: f64,
-        /// Seconds dropped at the end.
-        #[arg(long, default_value_t = 1.0)]
-        end_margin_s: f64,
-        /// Without contact flags: a foot within this of the lower one is in contact [m].
-        #[arg(long, default_value_t = 0.02)]
-        contact_height: f64,
+        #[command(flatten)]
+        recovery: RecoveryArgs,
         /// Server URL.
         #[arg(long, default_value = "http://127.0.0.1:8700")]
         server: String,
@@ -771,31 +782,17 @@ fn main() -> Result<()> {
             HardwareCommand::Recover {
                 files,
                 robot,
-                rise_s,
-                end_margin_s,
-                contact_height,
+                recovery,
                 ignore_contact,
                 json,
-            } => hardware_cmd::recover(
-                &files,
-                &robot,
-                locomotion::hardware::RecoveryOptions {
-                    rise_s,
-                    end_margin_s,
-                    contact_height,
-                },
-                ignore_contact,
-                json,
-            ),
+            } => hardware_cmd::recover(&files, &robot, recovery.options(), ignore_contact, json),
             HardwareCommand::Import {
                 files,
                 study,
                 condition,
                 direction,
                 robot,
-                rise_s,
-                end_margin_s,
-                contact_height,
+                recovery,
                 server,
                 token,
                 data,
@@ -804,11 +801,7 @@ fn main() -> Result<()> {
                     hardware_cmd::import(
                         &files,
                         &robot,
-                        locomotion::hardware::RecoveryOptions {
-                            rise_s,
-                            end_margin_s,
-                            contact_height,
-                        },
+                        recovery.options(),
                         study,
                         &condition,
                         &direction,

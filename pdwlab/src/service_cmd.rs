@@ -182,17 +182,13 @@ fn submit_sweep(server: &str, token: &str, sweep: &Sweep) -> Result<Submitted> {
         set: sweep.sets.clone(),
         max_attempts: None,
     };
-    let url = format!("{}/api/studies", server.trim_end_matches('/'));
-    let mut resp = agent()
-        .post(&url)
-        .header("Authorization", &format!("Bearer {token}"))
-        .send_json(&body)
-        .with_context(|| format!("POST {url}"))?;
-    let status = resp.status().as_u16();
-    let text = resp.body_mut().read_to_string()?;
-    if status >= 400 {
-        return Err(refused(&sweep.file.display().to_string(), status, &text));
-    }
+    let text = post_json(
+        server,
+        "/api/studies",
+        token,
+        &body,
+        &sweep.file.display().to_string(),
+    )?;
     Ok(serde_json::from_str(&text)?)
 }
 

@@ -20,6 +20,18 @@ pub struct StepOutput {
     pub episode_returns: Vec<Option<f32>>,
 }
 
+impl StepOutput {
+    /// Per env: the episode ended, terminated or truncated (the new one's
+    /// observation is already in `obs`).
+    pub fn ended(&self) -> Vec<bool> {
+        self.terminated
+            .iter()
+            .zip(&self.truncated)
+            .map(|(a, b)| *a || *b)
+            .collect()
+    }
+}
+
 /// N environments stepped together; ended episodes reset themselves.
 pub trait VecEnv {
     /// Number of environments.
