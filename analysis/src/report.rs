@@ -93,6 +93,16 @@ pub struct Column {
     pub csv_only: bool,
     /// Where LaTeX prints a mean ± s.d. cell's s.d.
     pub sd_layout: SdLayout,
+    /// Left-aligned in LaTeX (text), else centred; the first column always is.
+    pub left: bool,
+    /// LaTeX prints a run of equal cells in consecutive rows once, as
+    /// `\multirow{n}{*}{…}` (Table hardware's AMP level; needs the
+    /// `multirow` package, as the paper loads it).
+    pub multirow: bool,
+    /// LaTeX writes a percentage as `$+4.5$\%`, the sign and number as
+    /// math and the percent sign after it, as most of the paper's tables do
+    /// (tilt sweep, sim2real, hardware); else `$+4.5\%$` (Table appd1).
+    pub percent_outside: bool,
 }
 
 /// Where LaTeX prints the s.d. of a mean ± s.d. cell (CSV always has both).
@@ -138,6 +148,30 @@ impl Column {
             grouping: false,
             csv_only: false,
             sd_layout: SdLayout::Inline,
+            left: false,
+            multirow: false,
+            percent_outside: false,
+        }
+    }
+
+    /// Left-aligned in LaTeX.
+    pub fn left(self) -> Column {
+        Column { left: true, ..self }
+    }
+
+    /// A run of equal cells printed once, spanning its rows (`\multirow`).
+    pub fn multirow(self) -> Column {
+        Column {
+            multirow: true,
+            ..self
+        }
+    }
+
+    /// Percentages as `$+4.5$\%` (see [`Column::percent_outside`]).
+    pub fn percent_outside(self) -> Column {
+        Column {
+            percent_outside: true,
+            ..self
         }
     }
 
@@ -208,6 +242,10 @@ pub struct Table {
     pub notes: Vec<String>,
     /// Rows that LaTeX sets a `\hline` above (groups of rows).
     pub rules: Vec<usize>,
+    /// (row, column) of cells LaTeX sets in bold by the table's own rule
+    /// (Table hardware: a difference significant over the traversals),
+    /// besides each column's [`Best`].
+    pub emphasis: Vec<(usize, usize)>,
 }
 
 /// `s` with each control character (a NUL, a line break) as a space: the
@@ -430,7 +468,11 @@ impl Table {
                 } else {
                     "+"
                 };
-                format!("${sign}{t}\\%$")
+                if column.percent_outside {
+                    format!("${}$\\%", math(format!("{sign}{t}")))
+                } else {
+                    format!("${}$", math(format!("{sign}{t}\\%")))
+                }
             }
             Cell::MeanSd(m) => {
                 let mean = fixed(m.mean, digits);
@@ -469,7 +511,13 @@ impl Table {
         let align: String = shown
             .iter()
             .enumerate()
-            .map(|(k, _)| if k == 0 { 'l' } else { 'c' })
+            .map(|(k, &i)| {
+                if k == 0 || self.columns[i].left {
+                    'l'
+                } else {
+                    'c'
+                }
+            })
             .collect();
         let mut out = String::new();
         out += "\\begin{table}[!t]\n\\footnotesize\n";
@@ -497,8 +545,21 @@ impl Table {
             .collect();
         out += &heads.join(" & ");
         out += " \\\\\n\\hline\n";
-        let best = self.best_cells();
+        let mut best = self.best_cells();
+        best.extend(&self.emphasis);
         let missing = Cell::Missing;
+        // Per multirow column and row: how many rows its cell spans (0 for
+        // a row inside a run, which prints nothing).
+        let span = |i: usize, r: usize| -> usize {
+            let cell = |r: usize| self.rows.get(r).and_then(|row| row.get(i));
+            if r > 0 && cell(r - 1) == cell(r) && !self.rules.contains(&r) {
+                return 0;
+            }
+            (r + 1..self.rows.len())
+                .take_while(|&k| cell(k) == cell(r) && !self.rules.contains(&k))
+                .count()
+                + 1
+        };
         for (r, row) in self.rows.iter().enumerate() {
             if self.rules.contains(&r) {
                 out += "\\hline\n";
@@ -510,7 +571,14 @@ impl Table {
                     let cell = row.get(i).unwrap_or(&missing);
                     let bold = best.contains(&(r, i))
                         || (style == Some(&RowStyle::Highlight) && matches!(cell, Cell::Text(_)));
-                    let tex = Self::latex_cell(cell, &self.columns[i], bold);
+                    let mut tex = Self::latex_cell(cell, &self.columns[i], bold);
+                    if self.columns[i].multirow {
+                        match span(i, r) {
+                            0 => tex.clear(),
+                            1 => {}
+                            n => tex = format!("\\multirow{{{n}}}{{*}}{{{tex}}}"),
+                        }
+                    }
                     if style == Some(&RowStyle::Summary) && !tex.is_empty() {
                         format!("\\textit{{{tex}}}")
                     } else {

@@ -1,6 +1,8 @@
-//! Student's t-tests: paired over seeds (as `scipy.stats.ttest_rel`) and
-//! one-sample (as `scipy.stats.ttest_1samp`), with the confidence interval
-//! of the mean (difference).
+//! Student's t-tests: paired over seeds (as `scipy.stats.ttest_rel`),
+//! one-sample (as `scipy.stats.ttest_1samp`) and Welch's for two
+//! independent samples of unequal variance (as `scipy.stats.ttest_ind(…,
+//! equal_var=False)`: hardware traversals are not paired), with the
+//! confidence interval of the mean (difference).
 
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -43,7 +45,7 @@ pub struct TTest {
     pub mean_diff: f64,
     /// t statistic.
     pub t: f64,
-    /// Degrees of freedom n − 1.
+    /// Degrees of freedom: n − 1, or Welch–Satterthwaite's.
     pub df: f64,
     /// p-value under the chosen alternative.
     pub p: f64,
@@ -63,9 +65,20 @@ pub fn one_sample(x: &[f64], alternative: Alternative, confidence: f64) -> Resul
         ));
     }
     let n = x.len();
-    let m = mean(x)?;
     let se = sd(x)? / (n as f64).sqrt();
-    let df = (n - 1) as f64;
+    from_statistic(n, mean(x)?, se, (n - 1) as f64, alternative, confidence)
+}
+
+/// The test of a mean (difference) `m` with standard error `se` on `df`
+/// degrees of freedom.
+fn from_statistic(
+    n: usize,
+    m: f64,
+    se: f64,
+    df: f64,
+    alternative: Alternative,
+    confidence: f64,
+) -> Result<TTest> {
     let dist = StudentsT::new(0.0, 1.0, df)
         .map_err(|e| AnalysisError::invalid("degrees of freedom", e.to_string()))?;
     if se == 0.0 {
@@ -97,6 +110,31 @@ pub fn one_sample(x: &[f64], alternative: Alternative, confidence: f64) -> Resul
         ci_low: lo,
         ci_high: hi,
     })
+}
+
+/// Welch's t-test of mean(a) − mean(b) = 0 for independent samples of
+/// unequal variance, on Welch–Satterthwaite degrees of freedom (`n` is
+/// both samples' sizes together).
+pub fn welch(a: &[f64], b: &[f64], alternative: Alternative, confidence: f64) -> Result<TTest> {
+    check(a, 2)?;
+    check(b, 2)?;
+    if !(confidence > 0.0 && confidence < 1.0) {
+        return Err(AnalysisError::invalid(
+            "confidence",
+            format!("must be in (0, 1), got {confidence}"),
+        ));
+    }
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (va, vb) = (sd(a)?.powi(2) / na, sd(b)?.powi(2) / nb);
+    let df = (va + vb).powi(2) / (va.powi(2) / (na - 1.0) + vb.powi(2) / (nb - 1.0));
+    from_statistic(
+        a.len() + b.len(),
+        mean(a)? - mean(b)?,
+        (va + vb).sqrt(),
+        df,
+        alternative,
+        confidence,
+    )
 }
 
 /// Paired t-test of mean(a − b) = 0; `a[i]` pairs with `b[i]` (one seed each).

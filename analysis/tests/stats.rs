@@ -62,6 +62,44 @@ fn paired_t_matches_scipy_ttest_rel() {
 }
 
 #[test]
+fn welch_t_matches_scipy_ttest_ind_with_unequal_variances() {
+    let f = fixture();
+    let (x, b) = (vec(&f["welch_t"]["x"]), vec(&f["b"]));
+    for (name, alt) in [
+        ("two-sided", Alternative::TwoSided),
+        ("less", Alternative::Less),
+        ("greater", Alternative::Greater),
+    ] {
+        let want = &f["welch_t"][name];
+        let got = ttest::welch(&x, &b, alt, 0.95).unwrap();
+        assert_eq!(got.n, 8);
+        assert!(close(got.t, want["t"].as_f64().unwrap(), 1e-10), "{name} t");
+        assert!(
+            close(got.df, want["df"].as_f64().unwrap(), 1e-10),
+            "{name} df"
+        );
+        assert!(
+            close(got.p, want["p"].as_f64().unwrap(), 1e-8),
+            "{name} p {} vs {}",
+            got.p,
+            want["p"]
+        );
+        for (g, w) in [
+            (got.ci_low, &want["ci_low"]),
+            (got.ci_high, &want["ci_high"]),
+        ] {
+            match (g, w.as_f64()) {
+                (Some(g), Some(w)) => assert!(close(g, w, 1e-8), "{name} ci {g} vs {w}"),
+                (None, None) => {}
+                other => panic!("{name}: interval ends differ: {other:?}"),
+            }
+        }
+    }
+    // One traversal has no variance to test against.
+    assert!(ttest::welch(&x, &b[..1], Alternative::TwoSided, 0.95).is_err());
+}
+
+#[test]
 fn one_sample_t_matches_scipy() {
     let f = fixture();
     let x = vec(&f["one_sample"]["x"]);

@@ -774,6 +774,106 @@ mod tests {
         );
     }
 
+    /// The G1's leg in the sagittal plane, written out from the robot
+    /// description's joint origins rather than through its forward
+    /// kinematics, so that the test below checks those too: with hip roll,
+    /// hip yaw and ankle roll at zero every axis of the leg is the pitch
+    /// axis, and a foot kept flat (hip + knee + ankle pitch = 0) sits at
+    /// R(a) W(b) + (0, −0.017558) from the hip-pitch joint, for hip pitch
+    /// a and knee b. (x, z) in the pelvis frame; R rotates about +y.
+    fn flat_foot(a: f64, b: f64) -> [f64; 2] {
+        let rot =
+            |t: f64, [x, z]: [f64; 2]| [x * t.cos() + z * t.sin(), -x * t.sin() + z * t.cos()];
+        let add = |u: [f64; 2], v: [f64; 2]| [u[0] + v[0], u[1] + v[1]];
+        let thigh = add(
+            [0.0, -0.030465],
+            rot(-0.1749, add([0.025001, -0.12412], [-0.078273, -0.17734])),
+        );
+        let w = add(thigh, rot(b, [0.0, -0.30001]));
+        add(rot(a, w), [0.0, -0.017558])
+    }
+
+    #[test]
+    fn a_constructed_gait_of_known_stride_is_recovered_exactly() {
+        let m = model();
+        // Each step, the stance hip sweeps from φ − δ to φ + δ about the
+        // angle φ at which its (flat) foot is under the hip, with the knee
+        // at b: the foot stays planted while the base moves 2 |W| sin δ, and
+        // at the switch both feet are at the same height. The swing leg
+        // moves back the other way with its knee bent by up to 0.8 rad.
+        let (b, delta, per_step, steps) = (0.3, 0.25f64, 25usize, 24usize);
+        let w = {
+            let f = flat_foot(0.0, b);
+            [f[0], f[1] + 0.017558]
+        };
+        let phi = (-w[0] / w[1]).atan();
+        let stride = 2.0 * w[0].hypot(w[1]) * delta.sin();
+        let leg = |stance: bool, s: f64| -> [f64; 3] {
+            let (a, knee) = if stance {
+                (phi - delta + 2.0 * delta * s, b)
+            } else {
+                (
+                    phi + delta - 2.0 * delta * s,
+                    b + 0.8 * (std::f64::consts::PI * s).sin(),
+                )
+            };
+            [a, knee, -a - knee]
+        };
+        let n = steps * per_step + 1;
+        let mut tr = standing(n);
+        let mut flags = Vec::new();
+        for i in 0..n {
+            let (j, s) = (i / per_step, (i % per_step) as f64 / per_step as f64);
+            let left_stance = j % 2 == 0;
+            let l = leg(left_stance, s);
+            let r = leg(!left_stance, s);
+            tr.q[i] = vec![l[0], l[1], l[2], r[0], r[1], r[2]];
+            // At a switch both feet are down: the one ending its stance
+            // and the one touching down.
+            let switch = i % per_step == 0 && i > 0;
+            flags.push([left_stance || switch, !left_stance || switch]);
+        }
+        // The true base path, from the closed form alone: while a foot is
+        // planted the base moves by minus its motion relative to the hip.
+        let mut x = vec![0.0; n];
+        for i in 1..n {
+            let f = ((i - 1) / per_step) % 2; // the stance leg over (i − 1, i)
+            let at = |k: usize| flat_foot(tr.q[k][3 * f], tr.q[k][3 * f + 1])[0];
+            x[i] = x[i - 1] - (at(i) - at(i - 1));
+        }
+        // A base yawed by 0.4 rad walks along its own x axis.
+        let yaw = 0.4f64;
+        tr.quat = vec![[0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()]; n];
+        tr.truth = Some(x.iter().map(|x| [x * yaw.cos(), x * yaw.sin()]).collect());
+        tr.contact = Some(flags);
+        // The swing foot clears the ground through the middle of its swing,
+        // so that contact can also be told from height.
+        for i in (0..n).filter(|i| i % per_step > 4 && i % per_step < per_step - 4) {
+            let stance = (i / per_step) % 2;
+            let z = |f: usize| flat_foot(tr.q[i][3 * f], tr.q[i][3 * f + 1])[1];
+            assert!(z(1 - stance) - z(stance) > 0.03, "step {i}: no clearance");
+        }
+        let opts = RecoveryOptions::default(); // 2 s of rise, 1 s of end margin
+        let with_flags = recover(&tr, &m, &opts).unwrap();
+        // 12 s of steps of `stride` each, every 0.5 s, after the rise and
+        // before the margin: 18 strides of 0.296 m.
+        let expected = stride * (12.0 - 2.0 - 1.0) / 0.5;
+        let truth = with_flags.true_distance.unwrap();
+        assert!(
+            (truth - expected).abs() < 1e-9 * expected,
+            "{truth} {expected}"
+        );
+        let fraction = with_flags.recovered_fraction.unwrap();
+        assert!((fraction - 1.0).abs() < 0.01, "{with_flags:?}");
+        // The odometry is exact here: the foot's points all move together.
+        assert!((fraction - 1.0).abs() < 1e-9, "{with_flags:?}");
+        tr.contact = None;
+        let by_height = recover(&tr, &m, &opts).unwrap();
+        let fraction = by_height.recovered_fraction.unwrap();
+        assert!((fraction - 1.0).abs() < 0.01, "{by_height:?}");
+        assert!(!by_height.logged_contact && with_flags.logged_contact);
+    }
+
     #[test]
     fn a_robot_standing_on_both_feet_covers_no_distance_and_a_yawed_imu_changes_nothing() {
         let m = model();

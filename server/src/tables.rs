@@ -897,7 +897,15 @@ pub struct HardwareCell {
     pub baseline: Pooled,
     /// Ours (the curriculum at this AMP level).
     pub ours: Pooled,
+    /// Welch's two-sided p for Baseline's and Ours's per-traversal CoT
+    /// differing; None under two traversals a side or without spread.
+    pub p_cot: Option<f64>,
+    /// The same for CoT⁺.
+    pub p_cot_pos: Option<f64>,
 }
+
+/// The significance level at which Table hardware sets a Δ in bold.
+pub const HARDWARE_BOLD_P: f64 = 0.05;
 
 /// A condition's traversals in one direction, summed.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -959,6 +967,26 @@ pub fn hardware_cells(inputs: &Inputs) -> Vec<HardwareCell> {
         }
         p
     };
+    // Each traversal's own CoT (or CoT⁺), for the test across traversals.
+    let each = |condition: Option<&str>, direction: &str, pos: bool| -> Vec<f64> {
+        inputs
+            .traversals
+            .iter()
+            .filter(|t| Some(t.condition.as_str()) == condition && t.direction == direction)
+            .filter_map(|t| {
+                finite(if pos {
+                    t.recovery.cot_pos
+                } else {
+                    t.recovery.cot
+                })
+            })
+            .collect()
+    };
+    let welch = |a: Vec<f64>, b: Vec<f64>| {
+        ttest::welch(&a, &b, Alternative::TwoSided, 0.95)
+            .ok()
+            .map(|t| t.p)
+    };
     let mut cells = Vec::new();
     for amp in [false, true] {
         let (base, ours) = (condition_of((false, amp)), condition_of((true, amp)));
@@ -968,6 +996,8 @@ pub fn hardware_cells(inputs: &Inputs) -> Vec<HardwareCell> {
                 direction,
                 baseline: pooled(base, direction),
                 ours: pooled(ours, direction),
+                p_cot: welch(each(base, direction, false), each(ours, direction, false)),
+                p_cot_pos: welch(each(base, direction, true), each(ours, direction, true)),
             };
             if cell.baseline.count + cell.ours.count > 0 {
                 cells.push(cell);
@@ -979,22 +1009,56 @@ pub fn hardware_cells(inputs: &Inputs) -> Vec<HardwareCell> {
 
 /// Table hardware (Sec. IV-E): per AMP level and commanded direction,
 /// Baseline and Ours over their imported traversals, pooled
-/// ([`Pooled::cot`]), with ΔCoT and ΔCoT⁺ ([`efficiency_gain`]).
+/// ([`Pooled::cot`]), with ΔCoT and ΔCoT⁺ ([`efficiency_gain`]), in the
+/// paper's layout (the AMP level spanning its rows, a rule between the
+/// levels, its three footnote lines).
+///
+/// The paper sets four Δs in bold without stating its rule; its text says
+/// the differences without AMP "lie within the trial-to-trial spread".
+/// pdwlab bolds a Δ whose difference is significant across traversals:
+/// Welch's two-sided test of the per-traversal CoT (CoT⁺) of Baseline
+/// against Ours at p < [`HARDWARE_BOLD_P`], in either direction; the
+/// p-values are in the CSV.
 fn hardware(study: &str, inputs: &Inputs) -> Table {
     let columns = vec![
-        Column::new("amp", "AMP", 0).grouping(),
-        Column::new("direction", "Direction", 0),
+        Column::new("amp", "AMP", 0).multirow(),
+        Column::new("direction", "Direction", 0).left(),
         Column::new("cot_baseline", "Baseline", 3),
         Column::new("cot_ours", "Ours", 3),
-        Column::new("cot_change_pct", "$\\Delta\\mathrm{CoT}$", 1),
-        Column::new("cot_pos_change_pct", "$\\Delta\\mathrm{CoT}^{+}$", 1),
+        Column::new("cot_change_pct", "$\\Delta\\mathrm{CoT}$", 1).percent_outside(),
+        Column::new("cot_pos_change_pct", "$\\Delta\\mathrm{CoT}^{+}$", 1).percent_outside(),
         Column::new("traversals_baseline", "$n$ Baseline", 0).csv_only(),
         Column::new("traversals_ours", "$n$ Ours", 0).csv_only(),
         Column::new("metres_baseline", "Baseline [m]", 1).csv_only(),
         Column::new("metres_ours", "Ours [m]", 1).csv_only(),
+        Column::new("p_cot", "$p$ CoT", 4).csv_only(),
+        Column::new("p_cot_pos", "$p$ CoT$^{+}$", 4).csv_only(),
     ];
     let percent = |x: Option<f64>| x.map_or(Cell::Missing, Cell::Percent);
-    let rows = hardware_cells(inputs)
+    let cells = hardware_cells(inputs);
+    let significant = |p: Option<f64>| p.is_some_and(|p| p < HARDWARE_BOLD_P);
+    let mut emphasis = Vec::new();
+    for (r, c) in cells.iter().enumerate() {
+        if significant(c.p_cot) {
+            emphasis.push((r, 4));
+        }
+        if significant(c.p_cot_pos) {
+            emphasis.push((r, 5));
+        }
+    }
+    let rules = (1..cells.len())
+        .filter(|&r| cells[r].amp != cells[r - 1].amp)
+        .collect();
+    let counts = cells
+        .iter()
+        .flat_map(|c| [c.baseline.count, c.ours.count])
+        .filter(|n| *n > 0);
+    let n = match (counts.clone().min(), counts.max()) {
+        (Some(lo), Some(hi)) if lo < hi => format!("$n={lo}$--${hi}$"),
+        (Some(n), _) => format!("$n={n}$"),
+        _ => "no".into(),
+    };
+    let rows = cells
         .iter()
         .map(|c| {
             let (b, o) = (&c.baseline, &c.ours);
@@ -1011,6 +1075,8 @@ fn hardware(study: &str, inputs: &Inputs) -> Table {
                 Cell::Count(o.count),
                 Cell::Number(b.distance),
                 Cell::Number(o.distance),
+                number(c.p_cot),
+                number(c.p_cot_pos),
             ]
         })
         .collect();
@@ -1021,11 +1087,21 @@ fn hardware(study: &str, inputs: &Inputs) -> Table {
             "{study}: hardware cost of transport by direction ({} traversals, {total:.0} m of \
              recovered steady-state distance). CoT uses total joint work, CoT⁺ positive work \
              only, pooled over a cell's traversals; positive Δ indicates greater efficiency for \
-             Ours (the curriculum) than Baseline at the same AMP level.",
+             Ours (the curriculum) than Baseline at the same AMP level. Bold: a difference \
+             significant across traversals (Welch's two-sided t-test of per-traversal values, \
+             p < {HARDWARE_BOLD_P}; p-values in the CSV).",
             inputs.traversals.len()
         ),
         columns,
         rows,
+        rules,
+        emphasis,
+        // The paper's footnote, its lines broken where the paper breaks them.
+        notes: vec![
+            "CoT uses total joint power; $\\mathrm{CoT}^{+}$ uses positive work only.".into(),
+            "Positive $\\Delta$ indicates greater efficiency for Ours. Lateral pools".into(),
+            format!("left and right; {n} steady-state traversals per cell."),
+        ],
         ..Default::default()
     }
 }
@@ -2613,6 +2689,108 @@ mod tests {
                 .map(|(id, _, f)| (id.to_string(), *f))
                 .collect(),
         )
+    }
+
+    /// Lines trimmed and their runs of spaces collapsed: the paper aligns
+    /// its columns by hand.
+    fn normalised(tex: &str) -> Vec<String> {
+        tex.lines()
+            .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" "))
+            .filter(|l| !l.is_empty())
+            .collect()
+    }
+
+    #[test]
+    fn table_hardware_reproduces_the_papers_tabular_from_its_numbers() {
+        use locomotion::hardware::Recovery;
+        use locomotion::task::{COT_MASS, G};
+        let (_, factors) = two_by_two();
+        // The paper's cells: Baseline's CoT, ΔCoT and ΔCoT⁺ as it prints
+        // them (Ours follows), the traversals per side (n = 2–6), and the
+        // spread of the traversals about the cell's value: wide where the
+        // paper's text calls the difference within the trial-to-trial
+        // spread, narrow in the four cells it sets in bold.
+        let cells = [
+            ("base", "ours", "forward", 0.581, 4.5, 4.1, (2, 3), 0.1),
+            ("base", "ours", "backward", 0.614, -1.3, -2.1, (3, 3), 0.1),
+            ("base", "ours", "lateral", 0.587, 0.4, -1.9, (4, 3), 0.1),
+            (
+                "base-amp",
+                "ours-amp",
+                "forward",
+                0.521,
+                16.3,
+                22.3,
+                (3, 3),
+                0.005,
+            ),
+            (
+                "base-amp",
+                "ours-amp",
+                "backward",
+                0.499,
+                0.1,
+                3.0,
+                (3, 4),
+                0.1,
+            ),
+            (
+                "base-amp",
+                "ours-amp",
+                "lateral",
+                0.489,
+                17.0,
+                13.1,
+                (5, 6),
+                0.005,
+            ),
+        ];
+        let mut traversals = Vec::new();
+        for (base, ours, direction, b, d, d_pos, (nb, no), spread) in cells {
+            let o = b * (1.0 - d / 100.0);
+            let (bp, op) = (0.6 * b, 0.6 * b * (1.0 - d_pos / 100.0));
+            for (condition, cot, cot_pos, n) in [(base, b, bp, nb), (ours, o, op, no)] {
+                for k in 0..n {
+                    // Symmetric about the value, so that the pooled CoT is it.
+                    let f = 1.0 + spread * (k as f64 - (n - 1) as f64 / 2.0);
+                    let mgd = COT_MASS * G * 10.0;
+                    traversals.push(protocol::TraversalRow {
+                        condition: condition.into(),
+                        direction: direction.into(),
+                        name: format!("{condition}-{direction}-{k}"),
+                        recovery: Recovery {
+                            distance: 10.0,
+                            work_pos: cot_pos * f * mgd,
+                            work_neg: (cot - cot_pos) * f * mgd,
+                            cot: Some(cot * f),
+                            cot_pos: Some(cot_pos * f),
+                            ..Recovery::default()
+                        },
+                    });
+                }
+            }
+        }
+        let inputs = Inputs {
+            factors: &factors,
+            traversals: &traversals,
+            ..inputs(&[], None)
+        };
+        let t = hardware("hw", &inputs);
+        let tex = t.to_latex();
+        let a = tex.find("\\begin{tabular}").unwrap();
+        let z = tex.find("\\end{tabular}").unwrap() + "\\end{tabular}".len();
+        let golden = include_str!("../tests/golden/hardware_tabular.tex");
+        assert_eq!(normalised(&tex[a..z]), normalised(golden), "{tex}");
+        // The CSV keeps counts, metres and the p-values behind the bold.
+        let csv = t.data_csv();
+        let header = csv.lines().next().unwrap();
+        assert!(header.ends_with(",p_cot,p_cot_pos"), "{header}");
+        let row: Vec<&str> = csv.lines().nth(6).unwrap().split(',').collect();
+        assert_eq!(&row[..2], ["Yes", "Lateral"], "{csv}");
+        assert_eq!(&row[6..8], ["5", "6"], "{csv}");
+        assert!(row[10].parse::<f64>().unwrap() < HARDWARE_BOLD_P, "{csv}");
+        let no_forward: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+        assert!(no_forward[10].parse::<f64>().unwrap() > 0.5, "{csv}");
     }
 
     #[test]
