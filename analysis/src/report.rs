@@ -42,8 +42,17 @@ pub enum Cell {
         /// The superscript (printed only when not empty).
         mark: String,
     },
+    /// A value LaTeX prints in this column whose data is in a column of
+    /// its own: Table appd1's "Full vs. baseline" percentages, which the
+    /// paper prints under the CoT columns but which are not CoTs. Empty in
+    /// CSV and `null` in JSON, where that other column holds the value.
+    LatexOnly(#[serde(serialize_with = "null_json")] Box<Cell>),
     /// Nothing to report (no episode qualified).
     Missing,
+}
+
+fn null_json<S: serde::Serializer>(_: &Cell, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_none()
 }
 
 fn percent_json<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -331,6 +340,22 @@ pub fn latex_escape(s: &str) -> String {
     out
 }
 
+/// A standalone LaTeX document of exported tables (each [`Table::to_latex`]),
+/// with the packages their output needs: `graphicx` (tables wider than the
+/// column are shrunk to it) and `multirow` (Table hardware). Each table
+/// starts a page, so that no number of them runs out of float slots.
+pub fn latex_document(tables: &[&str]) -> String {
+    let mut out = String::from(
+        "\\documentclass{article}\n\\usepackage{graphicx}\n\\usepackage{multirow}\n\\begin{document}\n",
+    );
+    for t in tables {
+        out += t;
+        out += "\\clearpage\n";
+    }
+    out += "\\end{document}\n";
+    out
+}
+
 impl Table {
     /// Whether column `i` holds a mean ± s.d. in some row.
     fn is_mean_sd(&self, i: usize) -> bool {
@@ -382,7 +407,9 @@ impl Table {
                         cells.push(fixed(m.mean, c.digits + 2));
                         cells.push(fixed(m.sd, c.digits + 2));
                     }
-                    Cell::Missing | Cell::Marked { .. } => cells.push(String::new()),
+                    Cell::Missing | Cell::Marked { .. } | Cell::LatexOnly(_) => {
+                        cells.push(String::new())
+                    }
                 }
                 if pair && !matches!(cell, Cell::MeanSd(_)) {
                     // A plain value (or none) in a mean ± s.d. column has no s.d.
@@ -497,6 +524,7 @@ impl Table {
                     format!("{inner}$^{{{mark}}}$")
                 }
             }
+            Cell::LatexOnly(value) => Self::latex_cell(value, column, bold),
             Cell::Missing => "--".into(),
         }
     }
@@ -708,6 +736,53 @@ mod tests {
         assert!(!tex.contains("\\input"), "{tex}");
     }
 
+    /// Where pdflatex is installed (or `PDWLAB_LATEX_TESTS=1` demands it, as
+    /// `.ci/run` does): hostile labels compile, and as text only — a label
+    /// `\input{secret}` beside a file `secret.tex` leaves the file unread.
+    #[test]
+    fn hostile_labels_compile_under_pdflatex_as_text() {
+        let demanded = std::env::var("PDWLAB_LATEX_TESTS").as_deref() == Ok("1");
+        let found = std::process::Command::new("pdflatex")
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if !found {
+            assert!(!demanded, "PDWLAB_LATEX_TESTS=1 but pdflatex is missing");
+            eprintln!("skipped: no pdflatex here");
+            return;
+        }
+        let dir = std::env::temp_dir().join(format!("pdwlab-latex-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("secret.tex"), "SECRET\n").unwrap();
+        let mut t = table();
+        t.rows = HOSTILE
+            .iter()
+            .chain(&["\\input{secret}", "\\input secret"])
+            .map(|h| vec![Cell::Text(h.to_string()), Cell::Count(5), Cell::Missing])
+            .collect();
+        t.caption = HOSTILE.join(" ");
+        // Equal counts in every row: one \multirow, which needs its package.
+        t.columns[1] = t.columns[1].clone().multirow();
+        let tex = t.to_latex();
+        assert!(tex.contains("\\multirow{11}{*}{5}"), "{tex}");
+        std::fs::write(dir.join("doc.tex"), latex_document(&[&tex])).unwrap();
+        let out = std::process::Command::new("pdflatex")
+            .args([
+                "-interaction=nonstopmode",
+                "-halt-on-error",
+                "-no-shell-escape",
+            ])
+            .arg("doc.tex")
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        let log = std::fs::read_to_string(dir.join("doc.log")).unwrap_or_default();
+        assert!(out.status.success(), "{tex}\n{log}");
+        assert!(!log.contains("secret.tex"), "a label was executed: {log}");
+        assert!(dir.join("doc.pdf").exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     fn table() -> Table {
         Table {
             name: "summary".into(),
@@ -859,6 +934,7 @@ mod tests {
                     .sd(SdLayout::Hidden),
             );
             columns.push(Column::new(&format!("p_{v}"), "", 4).csv_only());
+            columns.push(Column::new(&format!("change_pct_{v}"), "", 1).csv_only());
         }
         let data: [(&str, [(f64, &str); 4]); 5] = [
             (
@@ -906,6 +982,7 @@ mod tests {
                         Some(p_of(mark)),
                     ));
                     row.push(Cell::Number(p_of(mark)));
+                    row.push(Cell::Missing);
                 }
                 row
             })
@@ -913,8 +990,10 @@ mod tests {
         let mut summary = vec![Cell::Text("Full vs. baseline".into())];
         for k in 0..4 {
             let (b, f) = (data[0].1[k].0, data[4].1[k].0);
-            summary.push(Cell::Percent(100.0 * (f - b) / b));
+            let change = Cell::Percent(100.0 * (f - b) / b);
+            summary.push(Cell::LatexOnly(Box::new(change.clone())));
             summary.push(Cell::Missing);
+            summary.push(change);
         }
         rows.push(summary);
         Table {
@@ -943,33 +1022,37 @@ mod tests {
         let golden = include_str!("../tests/golden/appd1_tabular.tex");
         assert_eq!(format!("{}\n", tabular(&t.to_latex())), golden);
         // The CSV keeps the s.d.s and the p-values behind the stars, and
-        // the summary row's percentages.
+        // the summary row's percentages in columns of their own (not in
+        // the CoT columns, where LaTeX prints them).
         let csv = t.data_csv();
         let mut lines = csv.lines();
         assert_eq!(
             lines.next(),
             Some(
-                "condition,cot_0.5_mean,cot_0.5_sd,p_0.5,cot_1.0_mean,cot_1.0_sd,p_1.0,\
-                 cot_1.5_mean,cot_1.5_sd,p_1.5,cot_2.0_mean,cot_2.0_sd,p_2.0"
+                "condition,cot_0.5_mean,cot_0.5_sd,p_0.5,change_pct_0.5,\
+                 cot_1.0_mean,cot_1.0_sd,p_1.0,change_pct_1.0,\
+                 cot_1.5_mean,cot_1.5_sd,p_1.5,change_pct_1.5,\
+                 cot_2.0_mean,cot_2.0_sd,p_2.0,change_pct_2.0"
             )
         );
         assert_eq!(
             lines.nth(2),
             Some(
-                "Flat + VB + PW,0.426000,0.010000,0.200000,0.422200,0.010000,0.020000,\
-                 0.455300,0.010000,0.020000,0.510300,0.010000,0.005000"
+                "Flat + VB + PW,0.426000,0.010000,0.200000,,0.422200,0.010000,0.020000,,\
+                 0.455300,0.010000,0.020000,,0.510300,0.010000,0.005000,"
             )
         );
         assert_eq!(
             lines.nth(2),
-            Some("Full vs. baseline,-6.767,,,-9.717,,,-13.175,,,-15.213,,")
+            Some("Full vs. baseline,,,,-6.767,,,,-9.717,,,,-13.175,,,,-15.213")
         );
         assert!(!csv.contains("textit") && !csv.contains('*'));
         // JSON keeps the marks and tells a percentage from the column's unit.
         let json = serde_json::to_value(&t).unwrap();
-        assert_eq!(json["rows"][2][3]["mark"], "*", "{}", json["rows"][2]);
-        assert_eq!(json["rows"][2][3]["value"]["mean"], 0.4222);
-        assert!((json["rows"][5][1]["percent"].as_f64().unwrap() + 6.767).abs() < 1e-3);
+        assert_eq!(json["rows"][2][4]["mark"], "*", "{}", json["rows"][2]);
+        assert_eq!(json["rows"][2][4]["value"]["mean"], 0.4222);
+        assert!(json["rows"][5][1].is_null(), "{}", json["rows"][5]);
+        assert!((json["rows"][5][3]["percent"].as_f64().unwrap() + 6.767).abs() < 1e-3);
     }
 
     #[test]

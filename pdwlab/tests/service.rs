@@ -159,6 +159,7 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
     // Two conditions × two speeds, each over both seeds.
     assert_eq!(lines.len(), 6, "{csv}");
     assert!(lines[2].starts_with("Flat (baseline),0.500,2,"), "{csv}");
+    assert_every_table_compiles(&s, study);
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -199,6 +200,8 @@ fn the_omni_2x2_study_trains_its_amp_conditions_and_fills_the_factorial_table() 
             "every factorial cell is filled: {csv}"
         );
     }
+    // Every table of the 2 × 2 (factorial, sim2real, omni, …) compiles.
+    assert_every_table_compiles(&s, study);
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -1330,6 +1333,8 @@ fn hardware_traversals_are_stored_whole_or_not_at_all_and_fill_table_hardware() 
     let lateral = cells(lines[3]);
     assert_eq!(&lateral[..2], ["Yes", "Lateral"], "{csv}");
     close(&lateral[4], 100.0 * (150.0 - 130.0) / 150.0);
+    // With rows, Table hardware sets its AMP levels as \multirow: compiled.
+    assert_every_table_compiles(&s, study);
 
     // `pdwlab hardware import`: a log with one bad cell among good ones is
     // refused naming its file, row and column, and none of them is stored.

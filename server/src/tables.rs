@@ -700,6 +700,9 @@ fn appd1(
                 .sd(SdLayout::Hidden),
         );
         columns.push(Column::new(&format!("p_{v}"), "", 4).csv_only());
+        // The summary row's reduction: LaTeX prints it under the CoT column
+        // as the paper does, the CSV in a column of its own.
+        columns.push(Column::new(&format!("change_pct_{v}"), "", 1).csv_only());
     }
     let base = labels.first().map(|(id, _)| id.as_str());
     let mut rows = Vec::new();
@@ -707,7 +710,7 @@ fn appd1(
         let mut row = vec![Cell::Text(label.clone())];
         for &s in speeds {
             let Some(g) = groups.get(&(id.clone(), s)) else {
-                row.extend([Cell::Missing, Cell::Missing]);
+                row.extend([Cell::Missing, Cell::Missing, Cell::Missing]);
                 continue;
             };
             let cot: Vec<f64> = g.cot.values().copied().collect();
@@ -726,6 +729,7 @@ fn appd1(
                 .filter(|p| p.is_finite());
             row.push(Cell::starred(ms(&cot), p));
             row.push(number(p));
+            row.push(Cell::Missing);
         }
         rows.push(row);
     }
@@ -741,8 +745,13 @@ fn appd1(
             let change = m(base)
                 .zip(m(full))
                 .and_then(|(b, f)| percent_change(b, f).ok());
-            summary.push(change.map_or(Cell::Missing, Cell::Percent));
+            let change = change.map_or(Cell::Missing, Cell::Percent);
+            summary.push(match &change {
+                Cell::Missing => Cell::Missing,
+                c => Cell::LatexOnly(Box::new(c.clone())),
+            });
             summary.push(Cell::Missing);
+            summary.push(change);
         }
         styles.insert(rows.len(), RowStyle::Summary);
         rows.push(summary);
@@ -2128,7 +2137,7 @@ mod tests {
         .unwrap()
         .p;
         assert!(p_full < 0.01 && p_full > 0.001, "{p_full}");
-        // Columns: condition, cot_1.0, p_1.0, cot_2.0, p_2.0.
+        // Columns: condition, cot_1.0, p_1.0, change_1.0, cot_2.0, p_2.0, change_2.0.
         let Cell::Marked { mark, .. } = &t.rows[2][1] else {
             panic!("{:?}", t.rows[2])
         };
@@ -2140,16 +2149,30 @@ mod tests {
             panic!()
         };
         assert_eq!(mark, "");
-        assert_eq!(t.rows[2][3], Cell::Missing);
-        // The summary row: 100 (0.5067 − 0.6) / 0.6 at 1.0 m/s, none at 2.0.
-        let Cell::Percent(change) = t.rows[3][1] else {
+        assert_eq!(t.rows[2][4], Cell::Missing);
+        // The summary row: 100 (0.5067 − 0.6) / 0.6 at 1.0 m/s, none at 2.0;
+        // in its own column, and printed under the CoT column by LaTeX only.
+        let Cell::Percent(change) = t.rows[3][3] else {
             panic!("{:?}", t.rows[3])
         };
         assert!(
             (change - 100.0 * (1.52 / 3.0 - 0.6) / 0.6).abs() < 1e-9,
             "{change}"
         );
-        assert_eq!(t.rows[3][3], Cell::Missing);
+        assert_eq!(
+            t.rows[3][1],
+            Cell::LatexOnly(Box::new(Cell::Percent(change)))
+        );
+        assert_eq!(t.rows[3][4], Cell::Missing);
+        assert_eq!(t.rows[3][6], Cell::Missing);
+        let csv = t.data_csv();
+        assert!(
+            csv.lines()
+                .nth(4)
+                .unwrap()
+                .starts_with("Full vs. baseline,,,,-15.556,"),
+            "{csv}"
+        );
         let tex = t.to_latex();
         assert!(
             tex.contains("\\textbf{Slope + VB + PW} & $\\mathbf{0.5067}^{**}$ & --"),

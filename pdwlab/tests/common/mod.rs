@@ -265,3 +265,61 @@ pub fn assert_curve_complete(s: &Server, run: i64, n: u64) -> Vec<Value> {
     assert_eq!(updates, (1..=n).collect::<Vec<_>>(), "run {run}'s curve");
     curve.as_array().unwrap().clone()
 }
+
+/// Every table of `study` as LaTeX, compiled in one document by pdflatex
+/// (`analysis::report::latex_document`): what a researcher does with an
+/// export. Where pdflatex is missing it says so and passes, unless
+/// `PDWLAB_LATEX_TESTS=1` (set by `.ci/run`, which installs it).
+pub fn assert_every_table_compiles(s: &Server, study: i64) {
+    let demanded = std::env::var("PDWLAB_LATEX_TESTS").as_deref() == Ok("1");
+    let found = Command::new("pdflatex")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(!demanded, "PDWLAB_LATEX_TESTS=1 but pdflatex is missing");
+        eprintln!("skipped compiling the exported LaTeX: no pdflatex here");
+        return;
+    }
+    let list = get_json(&format!("{}/api/studies/{study}/tables", s.url));
+    let tables: Vec<String> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            let (status, body) = call(
+                "get",
+                &format!("{}{}", s.url, t["latex"].as_str().unwrap()),
+                None,
+                None,
+            );
+            assert_eq!(status, 200, "{t}: {body}");
+            body
+        })
+        .collect();
+    let refs: Vec<&str> = tables.iter().map(String::as_str).collect();
+    let dir = temp_dir("latex");
+    std::fs::write(
+        dir.join("tables.tex"),
+        analysis::report::latex_document(&refs),
+    )
+    .unwrap();
+    let out = Command::new("pdflatex")
+        .args([
+            "-interaction=nonstopmode",
+            "-halt-on-error",
+            "-no-shell-escape",
+        ])
+        .arg("tables.tex")
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let log = std::fs::read_to_string(dir.join("tables.log")).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "{} tables did not compile:\n{}",
+        tables.len(),
+        log
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
