@@ -233,6 +233,16 @@ impl Store {
             .busy_timeout(Duration::from_secs(30));
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
+            // A future dropped inside sqlx's `BEGIN IMMEDIATE` (a request
+            // whose client went away) can return its connection to the pool
+            // with the transaction open and no `Transaction` to end it: it
+            // would hold the write lock until every other write failed
+            // "database is locked". Such a connection is closed instead
+            // (closing rolls the transaction back); the test is
+            // `writes_cancelled_at_any_point_leave_no_transaction_open`.
+            .after_release(|conn, _| {
+                Box::pin(async move { Ok(!sqlx::Connection::is_in_transaction(conn)) })
+            })
             .connect_with(options)
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;

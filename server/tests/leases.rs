@@ -317,3 +317,37 @@ fn a_run_completes_only_with_every_update_and_episode_stored() {
         let _ = std::fs::remove_dir_all(dir);
     });
 }
+
+/// A request cancelled mid-write (its client gone: hyper drops the
+/// handler's future) must not leave a transaction open on a pooled
+/// connection: that one would hold SQLite's write lock, every later write
+/// would wait out the busy timeout and fail "database is locked", and the
+/// lease sweep with them. sqlx has such a window in `BEGIN IMMEDIATE`
+/// (between the statement and its check that a transaction began), so
+/// writes are cancelled here at every point from 0 to 400 µs, and after
+/// each batch a write must still go through at once.
+#[test]
+fn writes_cancelled_at_any_point_leave_no_transaction_open() {
+    run(async {
+        let (store, _clock, dir) = store_with_runs("cancel-mid-write", &[1], 3).await;
+        let c = claim(&store).await;
+        for round in 0..20u64 {
+            for k in 0..100u64 {
+                let cancel_after = std::time::Duration::from_micros((k * 37 + round * 11) % 400);
+                let _ =
+                    tokio::time::timeout(cancel_after, store.heartbeat(c.run, &c.lease, LEASE_S))
+                        .await;
+            }
+            let write = tokio::time::timeout(
+                std::time::Duration::from_secs(5),
+                store.heartbeat(c.run, &c.lease, LEASE_S),
+            )
+            .await;
+            assert!(
+                matches!(write, Ok(Ok(_))),
+                "round {round}: a write after cancelled ones: {write:?}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    });
+}
