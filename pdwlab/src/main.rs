@@ -217,6 +217,22 @@ enum Command {
         /// Exit when nothing is queued.
         #[arg(long)]
         exit_when_idle: bool,
+        /// Limit each run's training process to this much address space
+        /// [MiB]: a run too large for the machine then fails with "memory
+        /// allocation of N bytes failed" instead of meeting the OOM killer.
+        /// Either way only that run fails; the worker goes on.
+        #[arg(long)]
+        memory_limit_mb: Option<u64>,
+        /// Train in the worker's own process instead of one per run (a
+        /// crash or an allocation failure then ends the worker).
+        #[arg(long)]
+        in_process: bool,
+    },
+    /// One run's attempt, started by `pdwlab worker` (not for direct use).
+    #[command(hide = true)]
+    WorkerAttempt {
+        /// The attempt file the worker wrote.
+        file: PathBuf,
     },
     /// Submit a study sweep to a server.
     Submit {
@@ -862,8 +878,20 @@ fn main() -> Result<()> {
             threads,
             name,
             exit_when_idle,
+            memory_limit_mb,
+            in_process,
         } => service_cmd::resolve_token(token, data.as_deref(), service_cmd::TokenKind::Worker)
             .and_then(|token| {
+                let attempts = if in_process {
+                    None
+                } else {
+                    Some(worker::attempt::AttemptCommand {
+                        program: std::env::current_exe()
+                            .context("finding this program, to start each run's process")?,
+                        args: vec!["worker-attempt".into()],
+                        memory_limit_mb,
+                    })
+                };
                 with_threads(threads, || {
                     service_cmd::worker(worker::WorkerConfig {
                         server,
@@ -873,9 +901,11 @@ fn main() -> Result<()> {
                         name: name.unwrap_or_else(worker::default_name),
                         poll: std::time::Duration::from_millis(500),
                         exit_when_idle,
+                        attempts,
                     })
                 })
             }),
+        Command::WorkerAttempt { file } => service_cmd::worker_attempt(&file),
         Command::Submit {
             file,
             scale,

@@ -128,6 +128,41 @@ pub fn worker(config: worker::WorkerConfig) -> Result<()> {
     Ok(())
 }
 
+/// `pdwlab worker-attempt FILE`: one claimed run, in a process of its own
+/// (`worker::attempt`). Exits with `worker::attempt::WORKER_ERROR_EXIT`
+/// when the worker cannot go on (the server gone or the token refused).
+pub fn worker_attempt(file: &Path) -> Result<()> {
+    let attempt = worker::attempt::AttemptFile::read(file)?;
+    let token = std::env::var("PDWLAB_TOKEN").context("PDWLAB_TOKEN (set by the worker)")?;
+    if let Some(mb) = attempt.memory_limit_mb {
+        let bytes = mb.saturating_mul(1024 * 1024) as libc::rlim_t;
+        let limit = libc::rlimit {
+            rlim_cur: bytes,
+            rlim_max: bytes,
+        };
+        // SAFETY: setrlimit(2) reads the struct we pass and touches nothing else.
+        if unsafe { libc::setrlimit(libc::RLIMIT_AS, &limit) } != 0 {
+            anyhow::bail!(
+                "--memory-limit-mb {mb}: setrlimit: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
+    }
+    let threads = attempt.threads;
+    let out = crate::with_threads(threads, || {
+        Ok(worker::attempt::attempt_main(&attempt, &token, stop))
+    })?;
+    if let Err(e) = out {
+        eprintln!("{e}");
+        std::process::exit(worker::attempt::WORKER_ERROR_EXIT);
+    }
+    Ok(())
+}
+
 fn agent() -> ureq::Agent {
     ureq::Agent::config_builder()
         .http_status_as_error(false)

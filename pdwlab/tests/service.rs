@@ -1164,6 +1164,48 @@ fn failed_attempts_are_retried_then_the_run_fails_with_the_reason() {
 }
 
 #[test]
+fn a_run_the_machine_cannot_hold_fails_with_the_reason_and_the_worker_goes_on() {
+    // Eight layers of 4,096 units pass the settings' bounds, but the
+    // networks and their optimiser state need about 4 GB: under a 1 GB
+    // limit the allocation fails, and Rust aborts the process that made it.
+    let data = temp_dir("oom");
+    let s = Server::start(&data, 30, "127.0.0.1:0");
+    let huge = format!("mlp_hidden=[{}]", ["4096"; 8].join(","));
+    let study = submit(&s, &["flat"], &[1], &[&huge]);
+    let log = data.join("worker.log");
+    let mut reaper = Reaper(vec![s.worker_with(
+        &data.join("w"),
+        &log,
+        &["--memory-limit-mb", "1024"],
+    )]);
+    wait_until_or(
+        "the run to fail",
+        Duration::from_secs(120),
+        || runs(&s, study)[0]["status"] == "failed",
+        || format!("{}\n{}", runs(&s, study)[0], log_tail(&log, 30)),
+    );
+    let r = &runs(&s, study)[0];
+    let reason = r["error"].as_str().unwrap();
+    assert!(
+        reason.contains("the training process was aborted")
+            && reason.contains("memory allocation of"),
+        "{r}"
+    );
+    assert_eq!(r["attempts"], 3, "retried as any failure is: {r}");
+    // The same worker process trains the next run to the end.
+    assert!(reaper.0[0].try_wait().unwrap().is_none(), "the worker died");
+    let next = submit(&s, &["flat"], &[2], &[]);
+    wait_until_or(
+        "the next run to succeed",
+        Duration::from_secs(120),
+        || runs(&s, next)[0]["status"] == "succeeded",
+        || format!("{}\n{}", runs(&s, next)[0], log_tail(&log, 30)),
+    );
+    assert!(reaper.0[0].try_wait().unwrap().is_none(), "the worker died");
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
 fn a_cancelled_run_tells_its_worker_and_refuses_its_results() {
     let data = temp_dir("cancel");
     let s = Server::start(&data, 60, "127.0.0.1:0");

@@ -8,9 +8,12 @@
 //! record per episode, then completes the run. Every record carries an
 //! idempotence key, so a batch re-sent after a lost answer is not stored
 //! twice. A stop request (SIGTERM) ends the current update, checkpoints,
-//! uploads and releases the run. Knows nothing of SQL.
+//! uploads and releases the run. Each run can be trained in a process of
+//! its own ([`attempt`]), so that an allocation failure or a crash fails
+//! that run, not the worker. Knows nothing of SQL.
 #![deny(missing_docs)]
 
+pub mod attempt;
 pub mod client;
 pub mod error;
 
@@ -44,6 +47,9 @@ pub struct WorkerConfig {
     pub poll: Duration,
     /// Exit when a claim finds nothing queued.
     pub exit_when_idle: bool,
+    /// Train each claimed run in a process of its own started so (see
+    /// [`attempt`]); None trains it in this process.
+    pub attempts: Option<attempt::AttemptCommand>,
 }
 
 /// Why the worker loop ended.
@@ -92,13 +98,16 @@ pub fn run(config: &WorkerConfig, stop: &AtomicBool) -> Result<Exit> {
                     claim.attempt,
                     claim.checkpoint_update
                 );
-                work(&client, config, &claim, stop)?;
+                match &config.attempts {
+                    Some(command) => attempt::supervise(&client, config, command, &claim, stop)?,
+                    None => work(&client, config, &claim, stop)?,
+                }
             }
         }
     }
 }
 
-fn io(p: &Path, e: std::io::Error) -> WorkerError {
+pub(crate) fn io(p: &Path, e: std::io::Error) -> WorkerError {
     WorkerError::Io {
         path: p.display().to_string(),
         source: e,
@@ -119,7 +128,12 @@ struct Signals {
 /// One claimed run. Errors returned here end the worker (the server is
 /// gone or refuses the token); a run's own failure is reported and is not
 /// an error of the worker.
-fn work(client: &Client, config: &WorkerConfig, claim: &Claim, stop: &AtomicBool) -> Result<()> {
+pub(crate) fn work(
+    client: &Client,
+    config: &WorkerConfig,
+    claim: &Claim,
+    stop: &AtomicBool,
+) -> Result<()> {
     let run_id = claim.run;
     let lease = claim.lease.as_str();
     let spec: RunSpec = match serde_json::from_value(claim.spec.clone()) {
@@ -186,7 +200,7 @@ fn work(client: &Client, config: &WorkerConfig, claim: &Claim, stop: &AtomicBool
     }
 }
 
-fn report_failure(
+pub(crate) fn report_failure(
     client: &Client,
     run: i64,
     lease: &str,

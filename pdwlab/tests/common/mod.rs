@@ -106,8 +106,14 @@ impl Server {
     }
 
     pub fn worker(&self, work: &Path, log: &Path) -> Child {
+        self.worker_with(work, log, &[])
+    }
+
+    /// A worker with more options.
+    pub fn worker_with(&self, work: &Path, log: &Path, extra: &[&str]) -> Child {
         Command::new(BIN)
             .args(["worker", "--server", &self.url, "--threads", "1"])
+            .args(extra)
             .args(["--data", self.data.to_str().unwrap()])
             .args(["--work", work.to_str().unwrap()])
             .env("RUST_LOG", "info")
