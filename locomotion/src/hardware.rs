@@ -313,13 +313,16 @@ impl Default for RecoveryOptions {
 /// What the recovery found over the steady-state segment (stored with a
 /// study when a traversal is imported; every field is required on reading).
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Recovery {
     /// Control steps in the segment.
     pub steps: usize,
     /// Its duration [s].
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub seconds: f64,
     /// Recovered distance: the length of the base's horizontal path [m].
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub distance: f64,
     /// The true path length over the same segment, when the log has it [m].
     pub true_distance: Option<f64>,
@@ -328,14 +331,17 @@ pub struct Recovery {
     /// Whether contact came from the log's flags (else from foot height).
     pub logged_contact: bool,
     /// Positive and negative joint work, Σ [τ q̇]₊ Δt and Σ [τ q̇]₋ Δt [J].
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub work_pos: f64,
     /// Negative work [J].
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub work_neg: f64,
     /// (W⁺ + W⁻) / (m g d), None under the 0.5 m rule (Sec. IV-D).
     pub cot: Option<f64>,
     /// W⁺ / (m g d).
     pub cot_pos: Option<f64>,
     /// Mean realised speed, distance / seconds [m/s].
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub speed: f64,
 }
 

@@ -371,22 +371,36 @@ fn eight_racing_claimers_get_each_of_twenty_runs_once() {
     let _ = std::fs::remove_dir_all(&data);
 }
 
-/// Every write route, filled in with a real study and run.
+/// Every operation of the OpenAPI document (method, path, security).
+fn operations() -> Vec<(String, String, Value)> {
+    let doc = server::openapi::document();
+    let mut out = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            out.push((method.clone(), path.clone(), op["security"].clone()));
+        }
+    }
+    out
+}
+
+/// Every write route (those the document says need a token), filled in
+/// with a real study and run.
 fn write_routes(s: &Server, run: i64, study: i64) -> Vec<(String, String, Vec<u8>)> {
-    server::openapi::ROUTES
-        .iter()
-        .filter(|r| r.access != server::openapi::Access::Read)
-        .map(|r| {
-            let path = r
-                .path
-                .replace("{id}", &if r.path.starts_with("/api/studies/") { study } else { run }.to_string());
-            let body = if r.path == "/api/studies" {
+    operations()
+        .into_iter()
+        .filter(|(_, _, security)| {
+            security.as_array().unwrap().iter().all(|s| s.as_object().is_some_and(|o| !o.is_empty()))
+        })
+        .map(|(method, path, _)| {
+            let id = if path.starts_with("/api/studies/") { study } else { run };
+            let url = path.replace("{id}", &id.to_string());
+            let body = if path == "/api/studies" {
                 json!({ "definition": std::fs::read_to_string(forward_toml()).unwrap(), "scale": "smoke" })
                     .to_string()
             } else {
                 json!({ "worker": "w", "lease": "x", "rows": [], "reason": "r" }).to_string()
             };
-            (r.method.to_string(), format!("{}{path}", s.url), body.into_bytes())
+            (method, format!("{}{url}", s.url), body.into_bytes())
         })
         .collect()
 }
@@ -675,7 +689,10 @@ fn the_openapi_description_matches_the_routes() {
             listed.insert((method.clone(), path.clone()), ());
         }
     }
-    assert_eq!(listed.len(), server::openapi::ROUTES.len());
+    // The document is the router's own (both come from the handlers'
+    // annotations); the served one is the same.
+    assert_eq!(listed.len(), operations().len());
+    assert_eq!(&doc, server::openapi::document());
     for (method, path) in listed.keys() {
         let url = format!(
             "{}{}",

@@ -7,10 +7,11 @@
 //! protocol, commanded speed and index).
 
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
 /// A run's life: queued → running → succeeded | failed | cancelled; a lapsed
 /// lease or a retry puts it back to queued.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum RunStatus {
     /// Waiting for a worker.
@@ -61,31 +62,37 @@ impl RunStatus {
 }
 
 /// `POST /api/studies`: a study definition and the sweep to queue.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SubmitStudy {
     /// The definition: a TOML document as a string, or the same structure as
     /// a JSON object.
+    #[schema(value_type = Object)]
     pub definition: serde_json::Value,
     /// The scale every run uses (`paper`, `laptop`, `smoke`, or one the
     /// definition adds).
+    #[schema(min_length = 1)]
     pub scale: String,
-    /// Seeds; the definition's `seeds` when absent.
+    /// Seeds; the definition's `seeds` when absent. Distinct, at most
+    /// 2⁶³ − 1; with the conditions at most 1,000 runs.
     #[serde(default)]
+    #[schema(min_items = 1)]
     pub seeds: Option<Vec<u64>>,
     /// Condition ids; all of the definition's when absent.
     #[serde(default)]
+    #[schema(min_items = 1)]
     pub conditions: Option<Vec<String>>,
     /// `KEY=VALUE` overrides applied to every run.
     #[serde(default)]
     pub set: Vec<String>,
     /// Attempts a run gets before it is marked failed (default 3).
     #[serde(default)]
+    #[schema(minimum = 1, maximum = 100)]
     pub max_attempts: Option<u32>,
 }
 
 /// The answer to a submission.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Submitted {
     /// The new study's id.
     pub study: i64,
@@ -94,7 +101,7 @@ pub struct Submitted {
 }
 
 /// Run counts by status.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Progress {
     /// Queued runs.
     pub queued: i64,
@@ -120,7 +127,7 @@ impl Progress {
 }
 
 /// A study as listed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StudyInfo {
     /// Id.
     pub id: i64,
@@ -143,7 +150,7 @@ pub struct StudyInfo {
 }
 
 /// A run as listed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunInfo {
     /// Id.
     pub id: i64,
@@ -184,15 +191,16 @@ pub struct RunInfo {
 }
 
 /// `POST /api/worker/claim`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ClaimRequest {
     /// The worker's name (host and process), for the run's `worker` field.
+    #[schema(min_length = 1)]
     pub worker: String,
 }
 
 /// A claimed run: what the worker needs to train, resume and evaluate it.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct Claim {
     /// Run id.
     pub run: i64,
@@ -210,7 +218,7 @@ pub struct Claim {
 }
 
 /// Worker calls about a held run carry its lease.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Lease {
     /// The token from [`Claim::lease`].
@@ -218,7 +226,7 @@ pub struct Lease {
 }
 
 /// The answer to a heartbeat.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct HeartbeatReply {
     /// When the lease now expires [unix ms].
     pub expires_ms: i64,
@@ -227,13 +235,15 @@ pub struct HeartbeatReply {
 }
 
 /// `POST /api/worker/runs/{id}/curve`: logged updates, in order.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(bound = "")]
 pub struct CurveBatch<R = serde_json::Value> {
     /// The lease token.
     pub lease: String,
     /// One row per update (`locomotion::run::UpdateLog` on both ends of an
     /// upload), each with an integer `update`.
+    #[schema(value_type = Vec<Object>)]
     pub rows: Vec<R>,
 }
 
@@ -241,7 +251,8 @@ pub struct CurveBatch<R = serde_json::Value> {
 /// type: `locomotion::metrics::EpisodeRecord` on both ends of an upload
 /// (this crate stays free of the simulator), raw JSON where a client only
 /// passes records through.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(bound = "")]
 pub struct EpisodeRow<R = serde_json::Value> {
     /// The protocol (`fixed_speed`, …).
     pub protocol: String,
@@ -250,6 +261,7 @@ pub struct EpisodeRow<R = serde_json::Value> {
     /// Index within (protocol, speed).
     pub episode: i64,
     /// The record: `locomotion`'s episode summary plus its derived metrics.
+    #[schema(value_type = Object)]
     pub record: R,
 }
 
@@ -292,12 +304,14 @@ pub fn batches_under<R: Serialize + Clone>(
 }
 
 /// `POST /api/worker/runs/{id}/episodes`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(bound = "")]
 pub struct EpisodeBatch<R = serde_json::Value> {
     /// The lease token.
     pub lease: String,
     /// Episodes; one already stored (same protocol, speed, index) is skipped.
+    #[schema(value_type = Vec<EpisodeRow>)]
     pub rows: Vec<EpisodeRow<R>>,
 }
 
@@ -308,29 +322,33 @@ pub const TRAVERSAL_DIRECTIONS: [&str; 3] = ["forward", "backward", "lateral"];
 /// policy walked it, the commanded direction, a name unique within those
 /// (the log's file name), and what the distance recovery found
 /// (`locomotion::hardware::Recovery`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TraversalRow<R = serde_json::Value> {
     /// Condition id within the study.
+    #[schema(min_length = 1)]
     pub condition: String,
     /// `forward`, `backward` or `lateral` (left and right pooled).
+    #[schema(pattern = "^(forward|backward|lateral)$")]
     pub direction: String,
     /// Unique within (condition, direction): importing it again is a no-op.
+    #[schema(min_length = 1, max_length = 200)]
     pub name: String,
-    /// The recovery.
+    /// The recovery (`locomotion::hardware::Recovery`).
     pub recovery: R,
 }
 
 /// `POST /api/studies/{id}/traversals`: stored whole or not at all.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TraversalBatch<R = serde_json::Value> {
     /// The traversals.
+    #[schema(min_items = 1)]
     pub rows: Vec<TraversalRow<R>>,
 }
 
 /// `POST /api/worker/runs/{id}/fail`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FailRequest {
     /// The lease token.
@@ -343,7 +361,7 @@ pub struct FailRequest {
 }
 
 /// The body of every 4xx/5xx answer.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ApiError {
     /// What was wrong, naming the field.
     pub error: String,
@@ -353,7 +371,7 @@ pub struct ApiError {
 }
 
 /// Summary printed by `pdwlab submit --json` as its last line.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SweepOutcome {
     /// Study id.
     pub study: i64,

@@ -12,18 +12,25 @@ use axum::body::Bytes;
 use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::get;
 use locomotion::Study;
+#[allow(unused_imports)] // some are named only in the OpenAPI annotations
 use protocol::{
-    ClaimRequest, CurveBatch, EpisodeBatch, FailRequest, Lease, RunStatus, SubmitStudy,
+    ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, EpisodeRow, FailRequest,
+    HeartbeatReply, Lease, RunInfo, RunStatus, StudyInfo, SubmitStudy, Submitted, TraversalBatch,
+    TraversalRow,
 };
-use serde::Deserialize;
 use serde::de::DeserializeOwned;
-use serde_json::json;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::{OpenApiRouter, UtoipaMethodRouterExt};
+use utoipa_axum::routes;
 
 use crate::error::{Result, ServerError};
-use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store, StudyEpisode};
+use crate::openapi::{FigureFile, TableFormat, TableName};
+use crate::store::{DEFAULT_MAX_ATTEMPTS, NewStudy, RunFilter, Store, StudyDetail, StudyEpisode};
 use crate::{Tokens, figures, openapi, tables, web};
+use locomotion::hardware::Recovery;
 
 /// What every handler shares.
 pub struct AppState {
@@ -41,46 +48,50 @@ pub struct AppState {
 
 type Shared = State<Arc<AppState>>;
 
+/// Every route under `/api`, each with its OpenAPI description: the
+/// method and path come from the `#[utoipa::path]` on its handler, so the
+/// router and the document are one list and cannot disagree.
+fn api_routes(checkpoint_limit: usize) -> OpenApiRouter<Arc<AppState>> {
+    use utoipa::OpenApi;
+    OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
+        .routes(routes!(health))
+        .routes(routes!(openapi_doc))
+        .routes(routes!(list_studies, create_study))
+        .routes(routes!(get_study))
+        .routes(routes!(list_traversals, add_traversals))
+        .routes(routes!(list_tables))
+        .routes(routes!(get_table))
+        .routes(routes!(list_figures))
+        .routes(routes!(get_figure))
+        .routes(routes!(list_runs))
+        .routes(routes!(get_run))
+        .routes(routes!(cancel_run))
+        .routes(routes!(retry_run))
+        .routes(routes!(run_curve))
+        .routes(routes!(run_episodes))
+        .routes(routes!(claim))
+        .routes(routes!(heartbeat))
+        .routes(routes!(add_curve))
+        .routes(routes!(add_episodes).layer(DefaultBodyLimit::max(protocol::MAX_JSON_BODY)))
+        .routes(
+            routes!(get_checkpoint, put_checkpoint).layer(DefaultBodyLimit::max(checkpoint_limit)),
+        )
+        .routes(routes!(complete))
+        .routes(routes!(fail))
+        .routes(routes!(release))
+}
+
+/// The OpenAPI document of [`api_routes`].
+pub fn openapi_document() -> utoipa::openapi::OpenApi {
+    api_routes(0).into_openapi()
+}
+
 /// The whole application.
 pub fn router(state: Arc<AppState>) -> Router {
     let checkpoint_limit = state.max_checkpoint_bytes;
     let deadline = state.request_timeout;
-    Router::new()
-        .route("/api/health", get(health))
-        .route("/api/openapi.json", get(openapi_doc))
-        .route("/api/studies", get(list_studies).post(create_study))
-        .route("/api/studies/{id}", get(get_study))
-        .route(
-            "/api/studies/{id}/traversals",
-            get(list_traversals).post(add_traversals),
-        )
-        .route("/api/studies/{id}/tables", get(list_tables))
-        .route("/api/studies/{id}/tables/{name}", get(get_table))
-        .route("/api/studies/{id}/figures", get(list_figures))
-        .route("/api/studies/{id}/figures/{file}", get(get_figure))
-        .route("/api/runs", get(list_runs))
-        .route("/api/runs/{id}", get(get_run))
-        .route("/api/runs/{id}/cancel", post(cancel_run))
-        .route("/api/runs/{id}/retry", post(retry_run))
-        .route("/api/runs/{id}/curve", get(run_curve))
-        .route("/api/runs/{id}/episodes", get(run_episodes))
-        .route("/api/worker/claim", post(claim))
-        .route("/api/worker/runs/{id}/heartbeat", post(heartbeat))
-        .route("/api/worker/runs/{id}/curve", post(add_curve))
-        .route(
-            "/api/worker/runs/{id}/episodes",
-            post(add_episodes).layer(DefaultBodyLimit::max(protocol::MAX_JSON_BODY)),
-        )
-        .route(
-            "/api/worker/runs/{id}/checkpoint",
-            get(get_checkpoint)
-                .put(put_checkpoint)
-                .layer(DefaultBodyLimit::max(checkpoint_limit)),
-        )
-        .route("/api/worker/runs/{id}/complete", post(complete))
-        .route("/api/worker/runs/{id}/fail", post(fail))
-        .route("/api/worker/runs/{id}/release", post(release))
-        .route("/", get(web::index))
+    let (api, _) = api_routes(checkpoint_limit).split_for_parts();
+    api.route("/", get(web::index))
         .route("/web/{file}", get(web::file))
         .fallback(no_route)
         .layer(axum::middleware::from_fn(
@@ -278,6 +289,25 @@ fn parse_id(what: &'static str, raw: &str) -> Result<i64> {
         .ok_or_else(|| ServerError::invalid(what, format!("`{raw}` is not a positive integer id")))
 }
 
+/// `GET /api/health`.
+#[derive(Serialize, ToSchema)]
+struct Health {
+    /// `ok` or `degraded`.
+    status: &'static str,
+    /// `ok` or `unreachable`.
+    database: &'static str,
+    /// The server's version.
+    version: &'static str,
+}
+
+#[utoipa::path(
+    get, path = "/api/health", tag = "service",
+    responses(
+        (status = 200, description = "The service and its database answer", body = Health),
+        (status = 503, description = "The database does not answer", body = Health),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn health(State(s): Shared) -> Response {
     let db = s.store.healthy().await;
     let code = if db {
@@ -287,15 +317,20 @@ async fn health(State(s): Shared) -> Response {
     };
     (
         code,
-        axum::Json(json!({
-            "status": if db { "ok" } else { "degraded" },
-            "database": if db { "ok" } else { "unreachable" },
-            "version": env!("CARGO_PKG_VERSION"),
-        })),
+        axum::Json(Health {
+            status: if db { "ok" } else { "degraded" },
+            database: if db { "ok" } else { "unreachable" },
+            version: env!("CARGO_PKG_VERSION"),
+        }),
     )
         .into_response()
 }
 
+#[utoipa::path(
+    get, path = "/api/openapi.json", tag = "service",
+    responses((status = 200, description = "This OpenAPI 3.1 document", body = Object)),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn openapi_doc() -> Response {
     axum::Json(openapi::document()).into_response()
 }
@@ -336,13 +371,23 @@ pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
 /// `POST /api/studies/{id}/traversals`: hardware traversals, all stored or
 /// none. Each row's direction, name and recovery are checked here, its
 /// condition against the study in the store's transaction.
+#[utoipa::path(
+    post, path = "/api/studies/{id}/traversals", tag = "hardware",
+    params(("id" = i64, Path, description = "Study id", minimum = 1)),
+    request_body = TraversalBatch<Recovery>,
+    responses(
+        (status = 201, description = "Stored, all of them (one already stored is skipped)", body = TraversalsStored),
+        (status = 200, description = "Every one was already stored: nothing new", body = TraversalsStored),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such study", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("submit" = []))
+)]
 async fn add_traversals(
     State(s): Shared,
     _auth: SubmitToken,
     Path(id): Path<String>,
     body: Bytes,
 ) -> Result<Response> {
-    use locomotion::hardware::Recovery;
     let id = parse_id("study", &id)?;
     let batch: protocol::TraversalBatch<Recovery> = parse_body(&body)?;
     if batch.rows.is_empty() {
@@ -391,12 +436,33 @@ async fn add_traversals(
     };
     Ok((
         status,
-        axum::Json(json!({ "stored": stored, "already_stored": already })),
+        axum::Json(TraversalsStored {
+            stored,
+            already_stored: already,
+        }),
     )
         .into_response())
 }
 
+/// The answer to a traversal import.
+#[derive(Serialize, ToSchema)]
+struct TraversalsStored {
+    /// Traversals stored now.
+    stored: u64,
+    /// Traversals that were already stored (skipped).
+    already_stored: u64,
+}
+
 /// `GET /api/studies/{id}/traversals`.
+#[utoipa::path(
+    get, path = "/api/studies/{id}/traversals", tag = "hardware",
+    params(("id" = i64, Path, description = "Study id", minimum = 1)),
+    responses(
+        (status = 200, description = "The hardware traversals imported with the study", body = [TraversalRow<Recovery>]),
+        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn list_traversals(
     State(s): Shared,
     _read: ReadAccess,
@@ -407,6 +473,17 @@ async fn list_traversals(
     Ok(axum::Json(s.store.traversals(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/studies", tag = "studies",
+    request_body = SubmitStudy,
+    params(("idempotency-key" = Option<String>, Header, description = "Makes the submission idempotent: the same key and body answer the first study (200), the same key with another body is refused")),
+    responses(
+        (status = 201, description = "The study and its runs, queued", body = Submitted),
+        (status = 200, description = "The same keyed submission again: the study it made; nothing new", body = Submitted),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("submit" = []))
+)]
 async fn create_study(
     State(s): Shared,
     _auth: SubmitToken,
@@ -539,6 +616,20 @@ struct StudiesQuery {
     limit: Option<String>,
 }
 
+#[utoipa::path(
+    get, path = "/api/studies", tag = "studies",
+    params(
+        ("limit" = Option<i64>, Query, description = "Page size", minimum = 1, maximum = 1000),
+        ("before" = Option<i64>, Query, description = "Only studies with a smaller id (the cursor of the previous page)", minimum = 1),
+    ),
+    responses(
+        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
+        (status = 200, description = "Studies, newest first, with their run counts by status; a full page names the next in `x-next-page`", body = Vec<StudyInfo>,
+            headers(("x-next-page" = String, description = "The query of the next page (`before=ID`)"))),
+        (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn list_studies(
     State(s): Shared,
     _read: ReadAccess,
@@ -555,6 +646,15 @@ async fn list_studies(
     Ok(page(&studies, limit, next))
 }
 
+#[utoipa::path(
+    get, path = "/api/studies/{id}", tag = "studies",
+    params(("id" = i64, Path, description = "Study id", minimum = 1)),
+    responses(
+        (status = 200, description = "The study, its condition labels, overrides and definition", body = StudyDetail),
+        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn get_study(
     State(s): Shared,
     _read: ReadAccess,
@@ -564,6 +664,15 @@ async fn get_study(
     Ok(axum::Json(s.store.study(id).await?).into_response())
 }
 
+#[utoipa::path(
+    get, path = "/api/studies/{id}/tables", tag = "results",
+    params(("id" = i64, Path, description = "Study id", minimum = 1)),
+    responses(
+        (status = 200, description = "The tables a study can be exported as", body = Vec<TableEntry>),
+        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn list_tables(
     State(s): Shared,
     _read: ReadAccess,
@@ -579,16 +688,31 @@ async fn list_tables(
                 .filter(|(_, ours)| ours == name)
                 .map(|(p, _)| *p)
                 .collect();
-            json!({
-                "name": name,
-                "description": what,
-                "paper_names": paper,
-                "csv": format!("/api/studies/{id}/tables/{name}?format=csv"),
-                "latex": format!("/api/studies/{id}/tables/{name}?format=latex"),
-            })
+            TableEntry {
+                name,
+                description: what,
+                paper_names: paper,
+                csv: format!("/api/studies/{id}/tables/{name}?format=csv"),
+                latex: format!("/api/studies/{id}/tables/{name}?format=latex"),
+            }
         })
         .collect();
     Ok(axum::Json(list).into_response())
+}
+
+/// One table of `GET /api/studies/{id}/tables`.
+#[derive(Serialize, ToSchema)]
+struct TableEntry {
+    /// Its name.
+    name: &'static str,
+    /// What it holds.
+    description: &'static str,
+    /// The paper's names for it.
+    paper_names: Vec<&'static str>,
+    /// Its CSV.
+    csv: String,
+    /// Its LaTeX.
+    latex: String,
 }
 
 #[derive(Deserialize)]
@@ -596,6 +720,24 @@ struct TableQuery {
     format: Option<String>,
 }
 
+#[utoipa::path(
+    get, path = "/api/studies/{id}/tables/{name}", tag = "results",
+    params(
+        ("id" = i64, Path, description = "Study id", minimum = 1),
+        ("name" = TableName, Path, description = "A table of `GET /api/studies/{id}/tables` (or one of the paper's names for it)"),
+        ("format" = Option<TableFormat>, Query, description = "json (the default), csv or latex"),
+    ),
+    responses(
+        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
+        (status = 200, description = "The table", content(
+            (Object = "application/json"),
+            (String = "text/csv"),
+            (String = "application/x-latex"),
+        )),
+        (status = 404, description = "No such study or table", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn get_table(
     State(s): Shared,
     _read: ReadAccess,
@@ -614,22 +756,20 @@ async fn get_table(
         &records.inputs(),
     )
     .ok_or_else(|| ServerError::not_found("table", name))?;
-    let (body, kind, ext) = match q.format.as_deref().unwrap_or("json") {
-        "csv" => (table.to_csv(), "text/csv; charset=utf-8", "csv"),
-        "latex" | "tex" => (
+    let format = match q.format.as_deref() {
+        None => TableFormat::Json,
+        Some(raw) => TableFormat::parse(raw).ok_or_else(|| {
+            ServerError::invalid("format", format!("`{raw}` is not one of csv, latex, json"))
+        })?,
+    };
+    let (body, kind, ext) = match format {
+        TableFormat::Csv => (table.to_csv(), "text/csv; charset=utf-8", "csv"),
+        TableFormat::Latex | TableFormat::Tex => (
             table.to_latex(),
             "application/x-latex; charset=utf-8",
             "tex",
         ),
-        "json" => {
-            return Ok(axum::Json(table).into_response());
-        }
-        other => {
-            return Err(ServerError::invalid(
-                "format",
-                format!("`{other}` is not one of csv, latex, json"),
-            ));
-        }
+        TableFormat::Json => return Ok(axum::Json(table).into_response()),
     };
     Ok(download(body, kind, &format!("{}.{ext}", table.name)))
 }
@@ -761,6 +901,15 @@ impl StudyRecords {
     }
 }
 
+#[utoipa::path(
+    get, path = "/api/studies/{id}/figures", tag = "results",
+    params(("id" = i64, Path, description = "Study id", minimum = 1)),
+    responses(
+        (status = 200, description = "The figures of a study", body = Vec<FigureEntry>),
+        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn list_figures(
     State(s): Shared,
     _read: ReadAccess,
@@ -770,15 +919,24 @@ async fn list_figures(
     s.store.study(id).await?;
     let list: Vec<_> = figures::FIGURES
         .iter()
-        .map(|(name, what)| {
-            json!({
-                "name": name,
-                "description": what,
-                "svg": format!("/api/studies/{id}/figures/{name}.svg"),
-            })
+        .map(|(name, what)| FigureEntry {
+            name,
+            description: what,
+            svg: format!("/api/studies/{id}/figures/{name}.svg"),
         })
         .collect();
     Ok(axum::Json(list).into_response())
+}
+
+/// One figure of `GET /api/studies/{id}/figures`.
+#[derive(Serialize, ToSchema)]
+struct FigureEntry {
+    /// Its name.
+    name: &'static str,
+    /// What it shows.
+    description: &'static str,
+    /// Its SVG.
+    svg: String,
 }
 
 #[derive(Deserialize)]
@@ -786,6 +944,20 @@ struct FigureQuery {
     download: Option<String>,
 }
 
+#[utoipa::path(
+    get, path = "/api/studies/{id}/figures/{file}", tag = "results",
+    params(
+        ("id" = i64, Path, description = "Study id", minimum = 1),
+        ("file" = FigureFile, Path, description = "A figure of `GET /api/studies/{id}/figures`, with or without `.svg`"),
+        ("download" = Option<String>, Query, description = "Present: sent as an attachment"),
+    ),
+    responses(
+        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
+        (status = 200, description = "The figure", content((String = "image/svg+xml"))),
+        (status = 404, description = "No such study or figure", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn get_figure(
     State(s): Shared,
     _read: ReadAccess,
@@ -858,6 +1030,22 @@ fn page<T: serde::Serialize>(rows: &[T], limit: i64, cursor: Option<String>) -> 
     resp
 }
 
+#[utoipa::path(
+    get, path = "/api/runs", tag = "runs",
+    params(
+        ("study" = Option<i64>, Query, description = "Only this study's runs", minimum = 1),
+        ("status" = Option<RunStatus>, Query, description = "Only runs in this state"),
+        ("after" = Option<i64>, Query, description = "Only runs with a larger id (the cursor of the previous page)", minimum = 1),
+        ("limit" = Option<i64>, Query, description = "Page size", minimum = 1, maximum = 1000),
+    ),
+    responses(
+        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
+        (status = 200, description = "Runs, oldest first; a full page names the next in `x-next-page`", body = Vec<RunInfo>,
+            headers(("x-next-page" = String, description = "The query of the next page (`after=ID`)"))),
+        (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn list_runs(
     State(s): Shared,
     _read: ReadAccess,
@@ -896,11 +1084,26 @@ async fn list_runs(
     Ok(page(&runs, limit, next))
 }
 
+#[utoipa::path(
+    get, path = "/api/runs/{id}", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses((status = 200, description = "The run", body = RunInfo), (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError)),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn get_run(State(s): Shared, _read: ReadAccess, Path(id): Path<String>) -> Result<Response> {
     let id = parse_id("run", &id)?;
     Ok(axum::Json(s.store.run(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/runs/{id}/cancel", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "Cancelled (its worker hears at its next heartbeat)", body = RunInfo),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The run has already ended", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("submit" = []))
+)]
 async fn cancel_run(
     State(s): Shared,
     _auth: SubmitToken,
@@ -910,6 +1113,15 @@ async fn cancel_run(
     Ok(axum::Json(s.store.cancel(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/runs/{id}/retry", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "Queued again with fresh attempts", body = RunInfo),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The run has not failed or been cancelled", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("submit" = []))
+)]
 async fn retry_run(
     State(s): Shared,
     _auth: SubmitToken,
@@ -919,6 +1131,15 @@ async fn retry_run(
     Ok(axum::Json(s.store.retry(id).await?).into_response())
 }
 
+#[utoipa::path(
+    get, path = "/api/runs/{id}/curve", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "The training log, one object per update (`locomotion::run::UpdateLog`)", body = Vec<Object>),
+        (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn run_curve(
     State(s): Shared,
     _read: ReadAccess,
@@ -928,6 +1149,15 @@ async fn run_curve(
     Ok(axum::Json(s.store.curve(id).await?).into_response())
 }
 
+#[utoipa::path(
+    get, path = "/api/runs/{id}/episodes", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "The evaluation episodes, one record each", body = Vec<EpisodeRow>),
+        (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
 async fn run_episodes(
     State(s): Shared,
     _read: ReadAccess,
@@ -937,6 +1167,16 @@ async fn run_episodes(
     Ok(axum::Json(s.store.episodes(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/claim", tag = "worker",
+    request_body = ClaimRequest,
+    responses(
+        (status = 200, description = "The oldest queued run, under a lease", body = Claim),
+        (status = 204, description = "Nothing is queued"),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn claim(State(s): Shared, _auth: WorkerToken, body: Bytes) -> Result<Response> {
     let req: ClaimRequest = parse_body(&body)?;
     if req.worker.trim().is_empty() {
@@ -956,6 +1196,16 @@ async fn claim(State(s): Shared, _auth: WorkerToken, body: Bytes) -> Result<Resp
     }
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/heartbeat", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = Lease,
+    responses(
+        (status = 200, description = "The lease renewed; whether the run was cancelled", body = HeartbeatReply),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn heartbeat(
     State(s): Shared,
     _auth: WorkerToken,
@@ -967,6 +1217,16 @@ async fn heartbeat(
     Ok(axum::Json(s.store.heartbeat(id, &l.lease, s.lease_seconds).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/curve", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = CurveBatch,
+    responses(
+        (status = 200, description = "Stored (an update already stored is skipped)", body = RowsStored),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn add_curve(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1001,9 +1261,23 @@ async fn add_curve(
         })
         .collect::<Result<Vec<_>>>()?;
     let new = s.store.add_curve(id, &b.lease, &rows).await?;
-    Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
+    Ok(axum::Json(RowsStored {
+        stored: new,
+        sent: b.rows.len(),
+    })
+    .into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/episodes", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = EpisodeBatch,
+    responses(
+        (status = 200, description = "Stored (an episode already stored is skipped)", body = RowsStored),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn add_episodes(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1029,7 +1303,29 @@ async fn add_episodes(
         })
         .collect::<Result<Vec<_>>>()?;
     let new = s.store.add_episodes(id, &b.lease, &rows).await?;
-    Ok(axum::Json(json!({ "stored": new, "sent": b.rows.len() })).into_response())
+    Ok(axum::Json(RowsStored {
+        stored: new,
+        sent: b.rows.len(),
+    })
+    .into_response())
+}
+
+/// The answer to a batch of curve rows or episodes.
+#[derive(Serialize, ToSchema)]
+struct RowsStored {
+    /// Rows stored now.
+    stored: u64,
+    /// Rows sent (those not stored were already).
+    sent: usize,
+}
+
+/// The answer to a checkpoint upload.
+#[derive(Serialize, ToSchema)]
+struct CheckpointStored {
+    /// Its update.
+    update: i64,
+    /// Its size [bytes].
+    bytes: usize,
 }
 
 use protocol::LEASE_HEADER;
@@ -1047,6 +1343,21 @@ struct CheckpointQuery {
     update: Option<String>,
 }
 
+#[utoipa::path(
+    put, path = "/api/worker/runs/{id}/checkpoint", tag = "worker",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("x-pdwlab-lease" = String, Header, description = "The claim's lease (`protocol::LEASE_HEADER`)"),
+        ("update" = i64, Query, description = "The update the checkpoint is of: within [the last checkpoint's, the scale's updates]", minimum = 1),
+    ),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "The checkpoint (safetensors)"),
+    responses(
+        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
+        (status = 200, description = "Stored: the run's resume point", body = CheckpointStored),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn put_checkpoint(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1064,9 +1375,26 @@ async fn put_checkpoint(
         .parse::<i64>()
         .map_err(|_| ServerError::invalid("update", format!("`{raw}` is not an integer")))?;
     s.store.save_checkpoint(id, &lease, update, &body).await?;
-    Ok(axum::Json(json!({ "update": update, "bytes": body.len() })).into_response())
+    Ok(axum::Json(CheckpointStored {
+        update,
+        bytes: body.len(),
+    })
+    .into_response())
 }
 
+#[utoipa::path(
+    get, path = "/api/worker/runs/{id}/checkpoint", tag = "worker",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("x-pdwlab-lease" = String, Header, description = "The claim's lease (`protocol::LEASE_HEADER`)"),
+    ),
+    responses(
+        (status = 200, description = "The run's latest checkpoint", content_type = "application/octet-stream", body = Vec<u8>,
+            headers(("x-pdwlab-update" = i64, description = "Its update (`protocol::UPDATE_HEADER`)"))),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run or checkpoint", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn get_checkpoint(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1095,6 +1423,16 @@ async fn get_checkpoint(
     Ok(resp)
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/complete", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = Lease,
+    responses(
+        (status = 200, description = "Succeeded", body = RunInfo),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "Not this lease's, or updates or episodes are missing", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn complete(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1108,6 +1446,16 @@ async fn complete(
     Ok(axum::Json(s.store.run(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/fail", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = FailRequest,
+    responses(
+        (status = 200, description = "Queued again while attempts remain, else failed", body = RunInfo),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn fail(
     State(s): Shared,
     _auth: WorkerToken,
@@ -1125,6 +1473,16 @@ async fn fail(
     Ok(axum::Json(s.store.run(id).await?).into_response())
 }
 
+#[utoipa::path(
+    post, path = "/api/worker/runs/{id}/release", tag = "worker",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    request_body = Lease,
+    responses(
+        (status = 200, description = "Queued again, the attempt given back (a stopped worker)", body = RunInfo),
+        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+    ),
+    security(("worker" = []))
+)]
 async fn release(
     State(s): Shared,
     _auth: WorkerToken,

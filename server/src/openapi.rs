@@ -1,263 +1,257 @@
-//! The OpenAPI description served at `/api/openapi.json`. [`ROUTES`] is the
-//! list it is built from; a test walks it against a live server, so a route
-//! added to the router without a line here (or the reverse) fails.
+//! The OpenAPI 3.1 document served at `/api/openapi.json`, derived rather
+//! than kept: each route's method, path, parameters, bodies, responses and
+//! security are the `#[utoipa::path]` on its handler in [`crate::api`],
+//! whose router is built from the same annotations (`utoipa-axum`), and
+//! the schemas are those of the wire types themselves (`protocol`'s, with
+//! `utoipa::ToSchema`). What is here: the document's header, the two bearer
+//! tokens, and the schemas of the names a path may hold (tables, figures,
+//! formats), listed from the registries that serve them.
 
-use serde_json::{Value, json};
+use std::borrow::Cow;
+use std::sync::OnceLock;
 
-/// Who may call a route.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Access {
-    /// Open on loopback; a token from elsewhere.
-    Read,
-    /// The submit token.
-    Submit,
-    /// The worker token.
-    Worker,
-}
+use serde::{Deserialize, Serialize};
+use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::{RefOr, Server};
+use utoipa::{Modify, OpenApi, PartialSchema, ToSchema};
 
-/// One route: method, path (with `{param}`s), summary, access.
-pub struct Route {
-    /// HTTP method, lowercase.
-    pub method: &'static str,
-    /// Path template.
-    pub path: &'static str,
-    /// What it does.
-    pub summary: &'static str,
-    /// Who may call it.
-    pub access: Access,
-}
+/// The document's header and shared parts; the paths come from the router.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "pdwlab",
+        description = "Experiment orchestration for PDW-guided humanoid locomotion studies: \
+                       studies and their runs, the results as tables and figures, and the \
+                       worker protocol. Reads are open on the server's own machine and need \
+                       either token from elsewhere; every refusal is an `ApiError` naming the \
+                       field and the problem."
+    ),
+    components(schemas(protocol::ApiError, TableName, FigureFile, TableFormat)),
+    modifiers(&Tokens),
+    tags(
+        (name = "service", description = "Health and this document"),
+        (name = "studies", description = "Studies and their submission"),
+        (name = "runs", description = "Runs, their training curves and episodes"),
+        (name = "results", description = "Tables and figures of a study"),
+        (name = "hardware", description = "Hardware traversals imported with a study"),
+        (name = "worker", description = "The worker protocol: claim, heartbeat, uploads, reports"),
+    )
+)]
+pub struct ApiDoc;
 
-const fn r(
-    method: &'static str,
-    path: &'static str,
-    summary: &'static str,
-    access: Access,
-) -> Route {
-    Route {
-        method,
-        path,
-        summary,
-        access,
+/// The two bearer tokens (`DATA/tokens/submit`, `DATA/tokens/worker`).
+struct Tokens;
+
+impl Modify for Tokens {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        for (name, file) in [
+            ("submit", "DATA/tokens/submit"),
+            ("worker", "DATA/tokens/worker"),
+        ] {
+            components.add_security_scheme(
+                name,
+                SecurityScheme::Http(
+                    HttpBuilder::new()
+                        .scheme(HttpAuthScheme::Bearer)
+                        .description(Some(format!("The {name} token ({file})")))
+                        .build(),
+                ),
+            );
+        }
+        openapi.servers = Some(vec![Server::new("/")]);
     }
 }
 
-/// Every route under `/api`.
-pub const ROUTES: &[Route] = &[
-    r(
-        "get",
-        "/api/health",
-        "Liveness and database status",
-        Access::Read,
-    ),
-    r("get", "/api/openapi.json", "This description", Access::Read),
-    r(
-        "get",
-        "/api/studies",
-        "Studies, newest first, with their run counts by status (pages: ?limit=N up to 1000, \
-         ?before=ID; a full page names the next in the x-next-page header)",
-        Access::Read,
-    ),
-    r(
-        "post",
-        "/api/studies",
-        "Submit a study definition (TOML text or JSON object) and a seed sweep; queues one run per condition × seed (at most 1000 per submission); an Idempotency-Key header makes a resent submission answer its first study (200) instead of creating another",
-        Access::Submit,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}",
-        "One study: conditions, labels, overrides, definition",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}/traversals",
-        "The hardware traversals imported with the study (condition, direction, name, recovery)",
-        Access::Read,
-    ),
-    r(
-        "post",
-        "/api/studies/{id}/traversals",
-        "Import hardware traversals ({rows: [{condition, direction, name, recovery}]}), all \
-         or none; one already stored (same condition, direction, name) is skipped",
-        Access::Submit,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}/tables",
-        "The tables the study offers, with CSV and LaTeX links",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}/tables/{name}",
-        "A table as JSON, CSV (?format=csv) or LaTeX (?format=latex)",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}/figures",
-        "The figures a study offers, with their SVG addresses",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/studies/{id}/figures/{file}",
-        "A figure, `NAME.svg`, drawn from the stored records (?download=1 to save it)",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/runs",
-        "Runs (filter with ?study=ID and ?status=S; pages: ?limit=N up to 1000, ?after=ID; a \
-         full page names the next in the x-next-page header)",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/runs/{id}",
-        "One run with its progress",
-        Access::Read,
-    ),
-    r(
-        "post",
-        "/api/runs/{id}/cancel",
-        "Cancel a queued or running run",
-        Access::Submit,
-    ),
-    r(
-        "post",
-        "/api/runs/{id}/retry",
-        "Requeue a failed or cancelled run (it resumes from its checkpoint)",
-        Access::Submit,
-    ),
-    r(
-        "get",
-        "/api/runs/{id}/curve",
-        "The run's training log: one object per PPO update",
-        Access::Read,
-    ),
-    r(
-        "get",
-        "/api/runs/{id}/episodes",
-        "The run's evaluation episodes",
-        Access::Read,
-    ),
-    r(
-        "post",
-        "/api/worker/claim",
-        "Claim the oldest queued run under a lease (204: nothing queued)",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/heartbeat",
-        "Renew the lease; says whether the run was cancelled",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/curve",
-        "Append logged updates (idempotent per update)",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/episodes",
-        "Append evaluation episodes (idempotent per protocol, speed, index)",
-        Access::Worker,
-    ),
-    r(
-        "put",
-        "/api/worker/runs/{id}/checkpoint",
-        "Upload the checkpoint after update ?update=N (body: the file; lease in x-pdwlab-lease)",
-        Access::Worker,
-    ),
-    r(
-        "get",
-        "/api/worker/runs/{id}/checkpoint",
-        "Download the run's latest checkpoint to resume it",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/complete",
-        "Mark the run succeeded",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/fail",
-        "Report a failed attempt (requeued while attempts remain)",
-        Access::Worker,
-    ),
-    r(
-        "post",
-        "/api/worker/runs/{id}/release",
-        "Give the run back without spending the attempt (shutdown)",
-        Access::Worker,
-    ),
-];
+/// A string schema of the given values.
+fn one_of(values: Vec<String>) -> RefOr<Schema> {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(values))
+        .into()
+}
 
-/// The OpenAPI 3.1 document.
-pub fn document() -> Value {
-    let mut paths = serde_json::Map::new();
-    for route in ROUTES {
-        let params: Vec<Value> = route
-            .path
-            .split('/')
-            .filter_map(|seg| seg.strip_prefix('{').and_then(|s| s.strip_suffix('}')))
-            .map(|name| {
-                json!({
-                    "name": name, "in": "path", "required": true,
-                    "schema": { "type": if name == "id" { "integer" } else { "string" } }
-                })
-            })
-            .collect();
-        let security = match route.access {
-            Access::Read => json!([{}, { "submit": [] }, { "worker": [] }]),
-            Access::Submit => json!([{ "submit": [] }]),
-            Access::Worker => json!([{ "worker": [] }]),
-        };
-        let op = json!({
-            "summary": route.summary,
-            "parameters": params,
-            "security": security,
-            "responses": {
-                "200": { "description": "OK" },
-                "4XX": {
-                    "description": "Refused: the body names the field and the problem",
-                    "content": { "application/json": { "schema": { "$ref": "#/components/schemas/ApiError" } } }
-                }
-            }
-        });
-        let entry = paths
-            .entry(route.path.to_string())
-            .or_insert_with(|| json!({}));
-        if let Some(obj) = entry.as_object_mut() {
-            obj.insert(route.method.to_string(), op);
+/// A table's name in a path: ours (`tables::TABLES`) or one of the paper's
+/// (`tables::PAPER_NAMES`).
+pub struct TableName;
+
+impl PartialSchema for TableName {
+    fn schema() -> RefOr<Schema> {
+        let ours = crate::tables::TABLES.iter().map(|(n, _)| n.to_string());
+        let paper = crate::tables::PAPER_NAMES
+            .iter()
+            .map(|(p, _)| p.to_string());
+        one_of(ours.chain(paper).collect())
+    }
+}
+
+impl ToSchema for TableName {
+    fn name() -> Cow<'static, str> {
+        "TableName".into()
+    }
+}
+
+/// A figure's file in a path: its name (`figures::FIGURES`), with or without `.svg`.
+pub struct FigureFile;
+
+impl PartialSchema for FigureFile {
+    fn schema() -> RefOr<Schema> {
+        let names = crate::figures::FIGURES.iter().map(|(n, _)| *n);
+        one_of(
+            names
+                .flat_map(|n| [n.to_string(), format!("{n}.svg")])
+                .collect(),
+        )
+    }
+}
+
+impl ToSchema for FigureFile {
+    fn name() -> Cow<'static, str> {
+        "FigureFile".into()
+    }
+}
+
+/// How a table is sent (`?format=`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TableFormat {
+    /// The table as JSON (columns, rows of cells, styles, notes).
+    Json,
+    /// CSV, its caption as a `#` comment line.
+    Csv,
+    /// A LaTeX `table` in the paper's style.
+    Latex,
+    /// The same as `latex`.
+    Tex,
+}
+
+impl TableFormat {
+    /// Parses a `?format=` value.
+    pub fn parse(s: &str) -> Option<TableFormat> {
+        match s {
+            "json" => Some(TableFormat::Json),
+            "csv" => Some(TableFormat::Csv),
+            "latex" => Some(TableFormat::Latex),
+            "tex" => Some(TableFormat::Tex),
+            _ => None,
         }
     }
-    json!({
-        "openapi": "3.1.0",
-        "info": {
-            "title": "pdwlab",
-            "version": env!("CARGO_PKG_VERSION"),
-            "description": "Experiment orchestration for PDW-guided humanoid locomotion studies"
-        },
-        "paths": paths,
-        "components": {
-            "securitySchemes": {
-                "submit": { "type": "http", "scheme": "bearer", "description": "DATA/tokens/submit" },
-                "worker": { "type": "http", "scheme": "bearer", "description": "DATA/tokens/worker" }
-            },
-            "schemas": {
-                "ApiError": {
-                    "type": "object",
-                    "required": ["error"],
-                    "properties": { "error": { "type": "string" }, "field": { "type": "string" } }
-                }
-            }
-        }
+}
+
+/// The OpenAPI 3.1 document, built once.
+pub fn document() -> &'static serde_json::Value {
+    static DOC: OnceLock<serde_json::Value> = OnceLock::new();
+    DOC.get_or_init(|| {
+        let mut doc = crate::api::openapi_document();
+        doc.info.version = env!("CARGO_PKG_VERSION").to_string();
+        serde_json::to_value(&doc).unwrap_or_default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::Value;
+
+    /// Every `$ref` in `v`.
+    fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
+        match v {
+            Value::Object(m) => {
+                if let Some(Value::String(r)) = m.get("$ref") {
+                    out.push(r);
+                }
+                m.values().for_each(|x| refs(x, out));
+            }
+            Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn the_document_describes_every_operation_completely() {
+        let doc = super::document();
+        std::fs::write(
+            std::env::temp_dir().join("pdwlab-openapi.json"),
+            serde_json::to_string_pretty(doc).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(doc["openapi"].as_str().map(|v| &v[..3]), Some("3.1"));
+        let mut ops = 0;
+        for (path, item) in doc["paths"].as_object().unwrap() {
+            let params_in_path: Vec<&str> = path
+                .split('/')
+                .filter_map(|s| s.strip_prefix('{').and_then(|s| s.strip_suffix('}')))
+                .collect();
+            for (method, op) in item.as_object().unwrap() {
+                ops += 1;
+                let at = format!("{method} {path}");
+                assert!(
+                    op["tags"].as_array().is_some_and(|t| !t.is_empty()),
+                    "{at}: tags"
+                );
+                assert!(
+                    op["security"].as_array().is_some_and(|s| !s.is_empty()),
+                    "{at}: security"
+                );
+                let responses = op["responses"].as_object().unwrap();
+                assert!(responses.keys().any(|k| k.starts_with('2')), "{at}: a 2xx");
+                assert!(
+                    responses.contains_key("422")
+                        || path == "/api/health"
+                        || path == "/api/openapi.json",
+                    "{at}: 422"
+                );
+                for name in &params_in_path {
+                    let p = op["parameters"]
+                        .as_array()
+                        .and_then(|ps| ps.iter().find(|p| p["name"] == *name && p["in"] == "path"))
+                        .unwrap_or_else(|| panic!("{at}: path parameter {name}"));
+                    if *name == "id" {
+                        assert_eq!(p["schema"]["minimum"], 1, "{at}: ids start at 1");
+                    }
+                }
+                let needs_body = matches!(method.as_str(), "post" | "put")
+                    && !path.ends_with("/cancel")
+                    && !path.ends_with("/retry");
+                assert_eq!(
+                    op.get("requestBody").is_some(),
+                    needs_body,
+                    "{at}: request body"
+                );
+                let authed = op["security"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .all(|s| s.as_object().is_some_and(|o| !o.is_empty()));
+                assert_eq!(
+                    authed,
+                    responses.contains_key("401"),
+                    "{at}: 401 where a token is needed"
+                );
+            }
+        }
+        assert_eq!(ops, 26, "every operation of the router");
+        // The lease header is documented where the checkpoint routes read it.
+        let put = &doc["paths"]["/api/worker/runs/{id}/checkpoint"]["put"];
+        assert!(
+            put["parameters"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|p| p["name"] == protocol::LEASE_HEADER && p["in"] == "header")
+        );
+        // Every reference resolves.
+        let mut all = Vec::new();
+        refs(doc, &mut all);
+        assert!(!all.is_empty());
+        for r in all {
+            let name = r
+                .strip_prefix("#/components/schemas/")
+                .unwrap_or_else(|| panic!("{r}"));
+            assert!(
+                doc["components"]["schemas"].get(name).is_some(),
+                "{r} does not resolve"
+            );
+        }
+    }
 }

@@ -108,12 +108,13 @@ pub struct NewStudy {
 }
 
 /// A study with its conditions' labels.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct StudyDetail {
     /// The listing.
     #[serde(flatten)]
     pub info: StudyInfo,
     /// (id, label) per condition, in definition order.
+    #[schema(value_type = Vec<Vec<String>>)]
     pub condition_labels: Vec<(String, String)>,
     /// Overrides applied to every run.
     pub overrides: Vec<String>,
