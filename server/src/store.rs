@@ -415,21 +415,46 @@ impl Store {
         })
     }
 
-    async fn progress(&self, study: i64) -> Result<(Progress, Option<i64>)> {
-        let rows = sqlx::query(
-            "SELECT status, COUNT(*) AS n, MAX(finished_at) AS last FROM runs \
-             WHERE study_id = ? GROUP BY status",
-        )
-        .bind(study)
+    /// Rows of `studies` as listings, in three queries whatever their number:
+    /// the studies, their conditions, their runs counted by status (the
+    /// dashboard polls this every 2 s).
+    async fn study_infos(&self, rows: &[SqliteRow]) -> Result<Vec<StudyInfo>> {
+        let ids: Vec<i64> = rows
+            .iter()
+            .map(|r| r.try_get("id"))
+            .collect::<std::result::Result<_, _>>()?;
+        if ids.is_empty() {
+            return Ok(Vec::new());
+        }
+        // Integers formatted by us: nothing a client sent reaches the SQL.
+        let list = ids.iter().map(i64::to_string).collect::<Vec<_>>().join(",");
+        let mut conditions: std::collections::BTreeMap<i64, Vec<String>> = Default::default();
+        for r in sqlx::query(&format!(
+            "SELECT study_id, name FROM conditions WHERE study_id IN ({list}) \
+             ORDER BY study_id, position"
+        ))
         .fetch_all(&self.pool)
-        .await?;
-        let mut p = Progress::default();
-        let mut last = None::<i64>;
-        for r in rows {
+        .await?
+        {
+            conditions
+                .entry(r.try_get("study_id")?)
+                .or_default()
+                .push(r.try_get("name")?);
+        }
+        let mut progress: std::collections::BTreeMap<i64, (Progress, Option<i64>)> =
+            Default::default();
+        for r in sqlx::query(&format!(
+            "SELECT study_id, status, COUNT(*) AS n, MAX(finished_at) AS last FROM runs \
+             WHERE study_id IN ({list}) GROUP BY study_id, status"
+        ))
+        .fetch_all(&self.pool)
+        .await?
+        {
+            let (p, last) = progress.entry(r.try_get("study_id")?).or_default();
             let status: String = r.try_get("status")?;
             let n: i64 = r.try_get("n")?;
             let l: Option<i64> = r.try_get("last")?;
-            last = last.max(l);
+            *last = (*last).max(l);
             match RunStatus::parse(&status) {
                 Some(RunStatus::Queued) => p.queued = n,
                 Some(RunStatus::Running) => p.running = n,
@@ -439,32 +464,27 @@ impl Store {
                 None => {}
             }
         }
-        let finished = (p.total() > 0 && p.ended() == p.total())
-            .then_some(last)
-            .flatten();
-        Ok((p, finished))
-    }
-
-    async fn study_info(&self, row: &SqliteRow) -> Result<StudyInfo> {
-        let id: i64 = row.try_get("id")?;
-        let conditions: Vec<String> =
-            sqlx::query_scalar("SELECT name FROM conditions WHERE study_id = ? ORDER BY position")
-                .bind(id)
-                .fetch_all(&self.pool)
-                .await?;
-        let seeds: String = row.try_get("seeds")?;
-        let (progress, finished_at) = self.progress(id).await?;
-        Ok(StudyInfo {
-            id,
-            name: row.try_get("name")?,
-            title: row.try_get("title")?,
-            scale: row.try_get("scale")?,
-            conditions,
-            seeds: serde_json::from_str(&seeds).unwrap_or_default(),
-            progress,
-            created_at: row.try_get("created_at")?,
-            finished_at,
-        })
+        rows.iter()
+            .zip(ids)
+            .map(|(row, id)| {
+                let seeds: String = row.try_get("seeds")?;
+                let (progress, last) = progress.remove(&id).unwrap_or_default();
+                let finished_at = (progress.total() > 0 && progress.ended() == progress.total())
+                    .then_some(last)
+                    .flatten();
+                Ok(StudyInfo {
+                    id,
+                    name: row.try_get("name")?,
+                    title: row.try_get("title")?,
+                    scale: row.try_get("scale")?,
+                    conditions: conditions.remove(&id).unwrap_or_default(),
+                    seeds: serde_json::from_str(&seeds).unwrap_or_default(),
+                    progress,
+                    created_at: row.try_get("created_at")?,
+                    finished_at,
+                })
+            })
+            .collect()
     }
 
     /// Studies, newest first: at most `limit`, older than `before` when given.
@@ -476,11 +496,7 @@ impl Store {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        let mut out = Vec::with_capacity(rows.len());
-        for r in &rows {
-            out.push(self.study_info(r).await?);
-        }
-        Ok(out)
+        self.study_infos(&rows).await
     }
 
     /// One study.
@@ -490,7 +506,11 @@ impl Store {
             .fetch_optional(&self.pool)
             .await?
             .ok_or_else(|| ServerError::not_found("study", id))?;
-        let info = self.study_info(&row).await?;
+        let info = self
+            .study_infos(std::slice::from_ref(&row))
+            .await?
+            .pop()
+            .ok_or_else(|| ServerError::not_found("study", id))?;
         let labels =
             sqlx::query("SELECT name, label FROM conditions WHERE study_id = ? ORDER BY position")
                 .bind(id)

@@ -351,3 +351,45 @@ fn writes_cancelled_at_any_point_leave_no_transaction_open() {
         let _ = std::fs::remove_dir_all(&dir);
     });
 }
+
+/// The studies page reads each listed study's conditions and its runs'
+/// counts by status (three queries for the whole page).
+#[test]
+fn the_studies_page_gives_each_study_its_conditions_and_progress() {
+    run(async {
+        let (store, _clock, dir) = store_with_runs("studies-page", &[1, 2], 3).await;
+        let source = forward_toml();
+        let study = Study::parse(&source, "forward.toml").unwrap();
+        store
+            .create_study(NewStudy {
+                study,
+                source,
+                source_format: "toml",
+                scale: "smoke".into(),
+                seeds: vec![5],
+                conditions: vec!["flat-vb".into(), "slope-vb-pw".into()],
+                overrides: vec![],
+                max_attempts: 3,
+                idempotency: None,
+            })
+            .await
+            .unwrap();
+        let c = claim(&store).await; // the first study's oldest run
+        assert_eq!(store.run(c.run).await.unwrap().study, 1);
+        let page = store.studies(None, 10).await.unwrap();
+        assert_eq!(page.iter().map(|s| s.id).collect::<Vec<_>>(), [2, 1]);
+        assert_eq!(page[0].conditions, ["flat-vb", "slope-vb-pw"]);
+        assert_eq!((page[0].progress.queued, page[0].progress.running), (2, 0));
+        assert_eq!(page[1].conditions, ["flat"]);
+        assert_eq!((page[1].progress.queued, page[1].progress.running), (1, 1));
+        assert_eq!(page[1].seeds, [1, 2]);
+        assert_eq!(page[0].finished_at, None);
+        // The same as each study read alone, and pages by `before`.
+        for s in &page {
+            assert_eq!(&store.study(s.id).await.unwrap().info, s);
+        }
+        assert_eq!(store.studies(Some(2), 10).await.unwrap(), page[1..]);
+        assert_eq!(store.studies(None, 1).await.unwrap(), page[..1]);
+        let _ = std::fs::remove_dir_all(&dir);
+    });
+}
