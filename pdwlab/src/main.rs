@@ -271,11 +271,9 @@ enum Command {
         /// Study id.
         #[arg(long)]
         study: i64,
-        /// Table: one of the names `GET /api/studies/ID/tables` lists (appd1, appd2, summary,
-        /// cot_vs_baseline, speed_matched, tilt_sweep, joint_phase, work_share, omni_direction,
-        /// omni_forward, factorial, permanent_tilt, sim2real, apparch, push_recovery, emergence,
-        /// emergence_vs_baseline).
-        #[arg(long)]
+        /// Table: one of `GET /api/studies/ID/tables` (`server::tables::TABLES`),
+        /// or one of the paper's names for it.
+        #[arg(long, value_parser = table_names())]
         table: String,
         /// csv or latex.
         #[arg(long, default_value = "csv")]
@@ -621,6 +619,15 @@ enum RobotCommand {
 
 /// Runs `f` on a rayon pool of `threads` threads (candle's matrix products
 /// and the simulator batch both use rayon), so the thread count is explicit.
+/// The names `--table` accepts, from the server's table registry.
+fn table_names() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(
+        server::tables::TABLES
+            .iter()
+            .flat_map(|t| std::iter::once(t.name).chain(t.paper_names.iter().copied())),
+    )
+}
+
 fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -> Result<R> {
     if threads == 0 {
         anyhow::bail!("--threads must be at least 1");

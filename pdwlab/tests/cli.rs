@@ -562,3 +562,32 @@ fn a_walking_policy_s_simulated_traversals_recover_their_distance() {
     }
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// The README's `pdwlab export` row, `pdwlab export --help` and the
+/// server's list of tables name the same tables (`server::tables::TABLES`).
+#[test]
+fn every_table_is_in_the_readme_and_the_export_help() {
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    let row = readme
+        .lines()
+        .find(|l| l.starts_with("| `pdwlab export --study"))
+        .expect("the README's export row");
+    let (_, help, _) = pdwlab(&["export", "--help"]);
+    for t in server::tables::TABLES {
+        assert!(
+            row.contains(&format!("`{}` (", t.name)),
+            "README: {}",
+            t.name
+        );
+        assert!(help.contains(t.name), "--help: {}", t.name);
+        for p in t.paper_names {
+            assert!(row.contains(&format!("`{p}`")), "README: {p}");
+        }
+    }
+    let (ok, _, err) = pdwlab(&["export", "--study", "1", "--table", "nope"]);
+    assert!(
+        !ok && err.contains("nope") && err.contains("appd1"),
+        "{err}"
+    );
+}

@@ -682,19 +682,12 @@ async fn list_tables(
     s.store.study(id).await?;
     let list: Vec<_> = tables::TABLES
         .iter()
-        .map(|(name, what)| {
-            let paper: Vec<&str> = tables::PAPER_NAMES
-                .iter()
-                .filter(|(_, ours)| ours == name)
-                .map(|(p, _)| *p)
-                .collect();
-            TableEntry {
-                name,
-                description: what,
-                paper_names: paper,
-                csv: format!("/api/studies/{id}/tables/{name}?format=csv"),
-                latex: format!("/api/studies/{id}/tables/{name}?format=latex"),
-            }
+        .map(|t| TableEntry {
+            name: t.name,
+            description: t.description,
+            paper_names: t.paper_names.to_vec(),
+            csv: format!("/api/studies/{id}/tables/{}?format=csv", t.name),
+            latex: format!("/api/studies/{id}/tables/{}?format=latex", t.name),
         })
         .collect();
     Ok(axum::Json(list).into_response())
@@ -747,8 +740,9 @@ async fn get_table(
     let id = parse_id("study", &id)?;
     let detail = s.store.study(id).await?;
     // The paper's names (appf1, omni, …) are accepted as well as ours.
-    let name = tables::resolve(&name).ok_or_else(|| ServerError::not_found("table", &name))?;
-    let records = StudyRecords::load(&s.store, id, tables::needs_curves(name)).await?;
+    let def = tables::resolve(&name).ok_or_else(|| ServerError::not_found("table", &name))?;
+    let records = StudyRecords::load(&s.store, id, def.reads == tables::Reads::Curves).await?;
+    let name = def.name;
     let table = tables::build(
         name,
         &detail.info.name,

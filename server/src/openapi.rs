@@ -72,16 +72,15 @@ fn one_of(values: Vec<String>) -> RefOr<Schema> {
         .into()
 }
 
-/// A table's name in a path: ours (`tables::TABLES`) or one of the paper's
-/// (`tables::PAPER_NAMES`).
+/// A table's name in a path: ours or one of the paper's (`tables::TABLES`).
 pub struct TableName;
 
 impl PartialSchema for TableName {
     fn schema() -> RefOr<Schema> {
-        let ours = crate::tables::TABLES.iter().map(|(n, _)| n.to_string());
-        let paper = crate::tables::PAPER_NAMES
+        let ours = crate::tables::TABLES.iter().map(|t| t.name.to_string());
+        let paper = crate::tables::TABLES
             .iter()
-            .map(|(p, _)| p.to_string());
+            .flat_map(|t| t.paper_names.iter().map(|p| p.to_string()));
         one_of(ours.chain(paper).collect())
     }
 }

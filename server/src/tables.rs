@@ -154,150 +154,266 @@ pub struct Inputs<'a> {
     pub traversals: &'a [protocol::TraversalRow<locomotion::hardware::Recovery>],
 }
 
-/// The paper's names of tables this module builds under another name
-/// (one table of ours holds both appf1 and appf2).
-pub const PAPER_NAMES: [(&str, &str); 4] = [
-    ("omni", "omni_forward"),
-    ("appf1", "omni_direction"),
-    ("appf2", "omni_direction"),
-    ("appjoint2", "joint_phase"),
-];
-
-/// The table a requested name stands for: ours, or a paper name's
-/// (`appf1` → `omni_direction`); None for an unknown name.
-pub fn resolve(name: &str) -> Option<&'static str> {
+/// The table a requested name stands for: ours, or one of the paper's
+/// names for it (`appf1` → `omni_direction`); None for an unknown name.
+pub fn resolve(name: &str) -> Option<&'static TableDef> {
     TABLES
         .iter()
-        .map(|(n, _)| *n)
-        .find(|n| *n == name)
-        .or_else(|| {
-            PAPER_NAMES
-                .iter()
-                .find(|(paper, _)| *paper == name)
-                .map(|(_, ours)| *ours)
+        .find(|t| t.name == name)
+        .or_else(|| TABLES.iter().find(|t| t.paper_names.contains(&name)))
+}
+
+/// What a table is built from (beyond the study's condition labels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reads {
+    /// The evaluation episodes of the study's succeeded runs.
+    Episodes,
+    /// The training curves of its runs (the emergence tables).
+    Curves,
+    /// The hardware traversals imported with it.
+    Traversals,
+}
+
+/// One table: the one place that says its name, the paper's names for
+/// it, what it holds, what it reads and how it is built. The list
+/// endpoint, name resolution, the OpenAPI enum of table names and a README
+/// check are all derived from [`TABLES`].
+pub struct TableDef {
+    /// Its name (`appd1`).
+    pub name: &'static str,
+    /// The paper's names for it, where they differ (`appf1`).
+    pub paper_names: &'static [&'static str],
+    /// What it holds.
+    pub description: &'static str,
+    /// What it reads.
+    pub reads: Reads,
+    /// Builds it (None where the study has nothing it needs).
+    build: fn(&Context) -> Option<Table>,
+}
+
+/// What a table's builder is given: the study, its labels, the inputs, and
+/// the per-(condition, speed) seed means, computed once on first use.
+pub struct Context<'a> {
+    name: &'static str,
+    study: &'a str,
+    labels: &'a [(String, String)],
+    inputs: &'a Inputs<'a>,
+    grouped: std::cell::OnceCell<Grouped>,
+}
+
+/// Per (condition, commanded speed [mm/s]) the seed means, and the speeds.
+type Grouped = (BTreeMap<(String, i64), SeedMeans>, Vec<i64>);
+
+impl Context<'_> {
+    fn grouped(&self) -> &Grouped {
+        self.grouped.get_or_init(|| {
+            let groups = group(self.inputs.episodes);
+            let mut speeds: Vec<i64> = groups.keys().map(|(_, v)| *v).collect();
+            speeds.sort_unstable();
+            speeds.dedup();
+            (groups, speeds)
         })
+    }
+
+    /// Per (condition, commanded speed [mm/s]) the seed means.
+    fn groups(&self) -> &BTreeMap<(String, i64), SeedMeans> {
+        &self.grouped().0
+    }
+
+    /// The commanded speeds [mm/s] of the fixed-speed episodes, ascending.
+    fn speeds(&self) -> &[i64] {
+        &self.grouped().1
+    }
 }
 
-/// Whether table `name` reads the training curves.
-pub fn needs_curves(name: &str) -> bool {
-    name.starts_with("emergence")
-}
-
-/// Tables every study offers, with what each holds.
-pub const TABLES: [(&str, &str); 19] = [
-    (
-        "appd1",
-        "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
+/// Every table a study offers, in the order the list endpoint gives them.
+pub const TABLES: &[TableDef] = &[
+    TableDef {
+        name: "appd1",
+        paper_names: &[],
+        description: "Table appd1: CoT per condition and commanded speed (mean across seeds; the s.d. in \
          the CSV), significance stars of a two-sided paired t-test over seeds against the \
          first (baseline) condition, and the full method's reduction",
-    ),
-    (
-        "appd2",
-        "Table appd2: CoT⁺ and CoT⁻ per condition and commanded speed (mean ± s.d. across \
+        reads: Reads::Episodes,
+        build: |c| {
+            Some(appd1(
+                c.study,
+                c.labels,
+                c.groups(),
+                c.speeds(),
+                c.inputs.full,
+            ))
+        },
+    },
+    TableDef {
+        name: "appd2",
+        paper_names: &[],
+        description: "Table appd2: CoT⁺ and CoT⁻ per condition and commanded speed (mean ± s.d. across \
          seeds, the s.d. on a second line)",
-    ),
-    (
-        "summary",
-        "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
+        reads: Reads::Episodes,
+        build: |c| {
+            Some(appd2(
+                c.study,
+                c.labels,
+                c.groups(),
+                c.speeds(),
+                c.inputs.full,
+            ))
+        },
+    },
+    TableDef {
+        name: "summary",
+        paper_names: &[],
+        description: "Per condition and commanded speed: survival, tracking error, realised speed, CoT and \
          its positive/negative split, gait symmetry, positive work ratio W⁺/(W⁺ + W⁻) (mean ± \
          s.d. across seeds)",
-    ),
-    (
-        "cot_vs_baseline",
-        "CoT of each condition against the first (baseline) condition at each commanded speed: \
+        reads: Reads::Episodes,
+        build: |c| summary(c.study, c.labels, c.groups(), c.speeds()),
+    },
+    TableDef {
+        name: "cot_vs_baseline",
+        paper_names: &[],
+        description: "CoT of each condition against the first (baseline) condition at each commanded speed: \
          reduction, paired t-test over seeds, and a BCa bootstrap interval of the CoT \
          difference over episodes paired by seed and episode",
-    ),
-    (
-        "speed_matched",
-        "CoT speed-matched over the realised-speed range common to all conditions (Sec. IV-D: \
+        reads: Reads::Episodes,
+        build: |c| cot_vs_baseline(c.study, c.labels, c.groups(), c.speeds(), c.inputs),
+    },
+    TableDef {
+        name: "speed_matched",
+        paper_names: &[],
+        description: "CoT speed-matched over the realised-speed range common to all conditions (Sec. IV-D: \
          0.1 m/s bins by realised speed, averaged within bins then across bins with equal \
          weight, per seed; mean ± s.d. across seeds)",
-    ),
-    (
-        "emergence",
-        "When sustained stepping emerges: first update at which each smoothed criterion is \
+        reads: Reads::Episodes,
+        build: |c| speed_matched(c.study, c.labels, c.inputs),
+    },
+    TableDef {
+        name: "emergence",
+        paper_names: &[],
+        description: "When sustained stepping emerges: first update at which each smoothed criterion is \
          exceeded (fraction of episodes with ≥ 5 step events > 0.99; mean step events > 25, \
          > 50), mean ± s.d. over the seeds that reached it",
-    ),
-    (
-        "tilt_sweep",
-        "Work per metre by initial tilt (Table tilt_sweep): W⁺/d and (W⁺ + W⁻)/d over the \
+        reads: Reads::Curves,
+        build: emergence_table,
+    },
+    TableDef {
+        name: "tilt_sweep",
+        paper_names: &[],
+        description: "Work per metre by initial tilt (Table tilt_sweep): W⁺/d and (W⁺ + W⁻)/d over the \
          fixed-speed episodes, the change against the 5° condition, survival, and seeds whose \
          survival is below 0.5",
-    ),
-    (
-        "joint_phase",
-        "Phase-resolved sagittal joint-power metrics (Table appjoint2) of the forward-phase \
+        reads: Reads::Episodes,
+        build: |c| Some(tilt_sweep(c.study, c.labels, c.inputs)),
+    },
+    TableDef {
+        name: "joint_phase",
+        paper_names: &["appjoint2"],
+        description: "Phase-resolved sagittal joint-power metrics (Table appjoint2) of the forward-phase \
          episodes: ankle peak and its phase, toe-off, push-off fraction and work, net knee and \
          hip work, knee weight-acceptance work, the touchdown burst, stride period",
-    ),
-    (
-        "work_share",
-        "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups \
+        reads: Reads::Episodes,
+        build: |c| Some(joint_phase(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "work_share",
+        paper_names: &[],
+        description: "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups \
          under forward commands (the forward class of the omnidirectional random commands; the \
          forward-only protocol in a forward study), speed-matched over 0.5–1.4 m/s (Fig. \
          joint_work_share)",
-    ),
-    (
-        "omni_direction",
-        "CoT of the omnidirectional random-command episodes by commanded direction (Tables \
+        reads: Reads::Episodes,
+        build: |c| Some(work_share(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "omni_direction",
+        paper_names: &["appf1", "appf2"],
+        description: "CoT of the omnidirectional random-command episodes by commanded direction (Tables \
          appf1 and appf2: forward, backward, lateral, walk_turn, all moving; spin and stand \
          excluded), with each condition's reduction against the first and a paired t-test",
-    ),
-    (
-        "omni_forward",
-        "Forward-command evaluation (Table omni) of the forward-class episodes of the \
+        reads: Reads::Episodes,
+        build: |c| Some(omni_direction(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "omni_forward",
+        paper_names: &["omni"],
+        description: "Forward-command evaluation (Table omni) of the forward-class episodes of the \
          omnidirectional random commands (the forward-only protocol in a forward study): CoT \
          speed-matched over 0.5–1.4 m/s, tracking error, stuck rate (mean ± s.d. across seeds)",
-    ),
-    (
-        "factorial",
-        "2 × 2 decomposition of the CoT effect (Table factorial): curriculum alone, motion \
+        reads: Reads::Episodes,
+        build: |c| Some(omni_forward(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "factorial",
+        paper_names: &[],
+        description: "2 × 2 decomposition of the CoT effect (Table factorial): curriculum alone, motion \
          prior alone, both, the additive prediction and the interaction with its one-sample \
          t-test, raw and speed-matched, in % of the baseline cell per seed, over the forward \
          commands of Table omni",
-    ),
-    (
-        "permanent_tilt",
-        "Table permanent_tilt: per commanded speed, CoT of the first condition and of each \
+        reads: Reads::Episodes,
+        build: |c| Some(factorial(c.study, c.labels, c.inputs)),
+    },
+    TableDef {
+        name: "permanent_tilt",
+        paper_names: &[],
+        description: "Table permanent_tilt: per commanded speed, CoT of the first condition and of each \
          other (e.g. the permanent 5° tilt), the CoT change and the changes in tracking error \
          and gait symmetry (across-seed means; CoT over episodes of at least 0.5 m)",
-    ),
-    (
-        "sim2real",
-        "Table sim2real: the 2 × 2 conditions under deployment conditions in simulation: CoT \
+        reads: Reads::Episodes,
+        build: |c| Some(permanent_tilt(c.study, c.labels, c.groups(), c.speeds())),
+    },
+    TableDef {
+        name: "sim2real",
+        paper_names: &[],
+        description: "Table sim2real: the 2 × 2 conditions under deployment conditions in simulation: CoT \
          of the random-command and of the forward-command episodes, tracking error, and per \
          AMP level the reduction of Ours against Baseline",
-    ),
-    (
-        "apparch",
-        "Table apparch: per condition (framework × policy architecture), CoT, tracking error \
+        reads: Reads::Episodes,
+        build: |c| Some(sim2real(c.study, c.labels, c.inputs)),
+    },
+    TableDef {
+        name: "apparch",
+        paper_names: &[],
+        description: "Table apparch: per condition (framework × policy architecture), CoT, tracking error \
          and stuck rate over the omnidirectional random-command episodes (raw overall-command \
          values, mean ± s.d. across seeds)",
-    ),
-    (
-        "push_recovery",
-        "Survival under the training pushes at 1.0 m/s (mean ± s.d. across seeds)",
-    ),
-    (
-        "emergence_vs_baseline",
-        "Paired crossing-update ratios (baseline / condition: > 1 is earlier) per criterion, \
+        reads: Reads::Episodes,
+        build: |c| Some(apparch(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "push_recovery",
+        paper_names: &[],
+        description: "Survival under the training pushes at 1.0 m/s (mean ± s.d. across seeds)",
+        reads: Reads::Episodes,
+        build: |c| Some(push_recovery(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "emergence_vs_baseline",
+        paper_names: &[],
+        description: "Paired crossing-update ratios (baseline / condition: > 1 is earlier) per criterion, \
          with a paired t-test of the crossing updates over seeds",
-    ),
-    (
-        "hardware",
-        "Table hardware: the imported hardware traversals' CoT by AMP level and commanded \
+        reads: Reads::Curves,
+        build: emergence_table,
+    },
+    TableDef {
+        name: "hardware",
+        paper_names: &[],
+        description: "Table hardware: the imported hardware traversals' CoT by AMP level and commanded \
          direction, Baseline against Ours (the curriculum), pooled over each cell's traversals \
          (total joint work over m g times the total recovered distance), with the change in \
          CoT and CoT⁺ (positive: Ours is more efficient) and the traversal counts and metres",
-    ),
-    (
-        "emergence_tilt",
-        "The tilt-isolating emergence comparisons (Sec. V-C): for each pair of conditions that \
+        reads: Reads::Traversals,
+        build: |c| Some(hardware(c.study, c.inputs)),
+    },
+    TableDef {
+        name: "emergence_tilt",
+        paper_names: &[],
+        description: "The tilt-isolating emergence comparisons (Sec. V-C): for each pair of conditions that \
          differ in the tilted-gravity field alone, paired crossing-update ratios (flat / tilted: \
          > 1 is earlier with the tilt) per criterion, with a paired t-test over seeds",
-    ),
+        reads: Reads::Curves,
+        build: emergence_table,
+    },
 ];
 
 /// Per-seed means of one condition at one speed.
@@ -424,245 +540,252 @@ fn ms(xs: &[f64]) -> Cell {
     mean_sd(xs).map(Cell::MeanSd).unwrap_or(Cell::Missing)
 }
 
-/// Builds table `name`, or None for an unknown name.
+/// Builds table `name` (ours or a paper name), or None for an unknown name.
 pub fn build(
     name: &str,
     study: &str,
     labels: &[(String, String)],
     inputs: &Inputs,
 ) -> Option<Table> {
-    let mut table = build_table(name, study, labels, inputs)?;
+    let def = resolve(name)?;
+    let context = Context {
+        name: def.name,
+        study,
+        labels,
+        inputs,
+        grouped: std::cell::OnceCell::new(),
+    };
+    let mut table = (def.build)(&context)?;
     table.caption.push_str(&amp_note(inputs.amp_rewards));
     Some(table)
 }
 
-fn build_table(
-    name: &str,
+/// The emergence tables (their builder tells them apart by name).
+fn emergence_table(c: &Context) -> Option<Table> {
+    build_emergence(
+        c.name,
+        c.study,
+        c.labels,
+        c.inputs.curves,
+        c.inputs.tilt_pairs,
+    )
+}
+
+/// The summary table: per condition and commanded speed, the across-seed
+/// mean ± s.d. of survival, tracking error, realised speed, CoT and its
+/// split, gait symmetry and the positive-work ratio.
+fn summary(
     study: &str,
     labels: &[(String, String)],
+    groups: &BTreeMap<(String, i64), SeedMeans>,
+    speeds: &[i64],
+) -> Option<Table> {
+    let columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
+        Column::new("seeds", "Seeds", 0),
+        Column::mean_sd("survival", "Survival", 2).higher_is_better(),
+        Column::mean_sd("tracking_error", "$|v-v^*|$ [m/s]", 3).lower_is_better(),
+        Column::mean_sd("mean_speed", "$\\bar v$ [m/s]", 3),
+        Column::mean_sd("cot", "CoT", 3).lower_is_better(),
+        Column::mean_sd("cot_pos", "CoT$^+$", 3).lower_is_better(),
+        Column::mean_sd("cot_neg", "CoT$^-$", 3).lower_is_better(),
+        Column::mean_sd("gait_symmetry", "Symmetry", 2).higher_is_better(),
+        Column::mean_sd("positive_work_ratio", "$W^+/(W^+{+}W^-)$", 3),
+    ];
+    let mut rows = Vec::new();
+    for (id, label) in labels {
+        for &s in speeds {
+            let Some(g) = groups.get(&(id.clone(), s)) else {
+                continue;
+            };
+            let cot: Vec<f64> = g.cot.values().copied().collect();
+            rows.push(vec![
+                Cell::Text(label.clone()),
+                Cell::Number(s as f64 / 1000.0),
+                Cell::Count(g.survival.len() as i64),
+                ms(&g.survival),
+                ms(&g.tracking),
+                ms(&g.speed),
+                ms(&cot),
+                ms(&g.cot_pos),
+                ms(&g.cot_neg),
+                ms(&g.symmetry),
+                ms(&g.positive_ratio),
+            ]);
+        }
+    }
+    Some(Table {
+        name: format!("{study}_summary"),
+        caption: format!(
+            "{study}: evaluation under nominal dynamics at fixed commanded speeds \
+             (mean ± s.d. across seeds; CoT over episodes of at least 0.5 m)"
+        ),
+        columns,
+        rows,
+        ..Default::default()
+    })
+}
+
+/// CoT speed-matched over the realised-speed range common to all conditions
+/// (Sec. IV-D).
+fn speed_matched(study: &str, labels: &[(String, String)], inputs: &Inputs) -> Option<Table> {
+    let columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::new("seeds", "Seeds", 0),
+        Column::new("speed_low", "From [m/s]", 2),
+        Column::new("speed_high", "To [m/s]", 2),
+        Column::new("bins", "Bins", 0),
+        Column::mean_sd("cot", "CoT (speed-matched)", 3).lower_is_better(),
+    ];
+    // Realised speeds of the fixed-speed episodes cluster per seed
+    // near each command, so few bins hold every seed of every
+    // condition; the forward-only protocol spreads its commands over
+    // 0.4–1.6 m/s and is binned instead wherever the study has it.
+    let selection = if Selection::ForwardPhase.of(inputs.episodes).next().is_some() {
+        Selection::ForwardPhase
+    } else {
+        Selection::FixedSpeed
+    };
+    let eps: Vec<speed::Episode> = selection
+        .of(inputs.episodes)
+        .filter_map(|e| {
+            Some(speed::Episode {
+                condition: e.condition.clone(),
+                seed: e.seed,
+                speed: finite(Some(e.row.record.summary.mean_speed))?,
+                value: finite(e.row.record.metrics.cot)?,
+            })
+        })
+        .collect();
+    let (rows, note) = match speed::compare(&eps, SPEED_BIN, None) {
+        Ok(m) => (
+            labels
+                .iter()
+                .filter_map(|(id, label)| {
+                    let c = m.conditions.get(id)?;
+                    Some(vec![
+                        Cell::Text(label.clone()),
+                        Cell::Count(m.per_seed.get(id).map_or(0, |s| s.len()) as i64),
+                        Cell::Number(m.range[0]),
+                        Cell::Number(m.range[1]),
+                        Cell::Count(m.bins as i64),
+                        Cell::MeanSd(*c),
+                    ])
+                })
+                .collect(),
+            String::new(),
+        ),
+        Err(e) => (Vec::new(), format!(" No comparison: {e}.")),
+    };
+    Some(Table {
+        name: format!("{study}_speed_matched"),
+        caption: format!(
+            "{study}: speed-matched CoT of the {} ({SPEED_BIN} m/s bins by realised \
+             speed d/(TΔt) over the range common to all conditions; bins populated by \
+             every condition and seed){note}",
+            selection.describe()
+        ),
+        columns,
+        rows,
+        ..Default::default()
+    })
+}
+
+/// Each condition against the first at each commanded speed: reduction,
+/// paired t-test over seeds, and a BCa bootstrap interval over paired
+/// episodes.
+fn cot_vs_baseline(
+    study: &str,
+    labels: &[(String, String)],
+    groups: &BTreeMap<(String, i64), SeedMeans>,
+    speeds: &[i64],
     inputs: &Inputs,
 ) -> Option<Table> {
-    if needs_curves(name) {
-        return build_emergence(name, study, labels, inputs.curves, inputs.tilt_pairs);
-    }
-    let groups = group(inputs.episodes);
-    let speeds: Vec<i64> = {
-        let mut s: Vec<i64> = groups.keys().map(|(_, v)| *v).collect();
-        s.sort_unstable();
-        s.dedup();
-        s
+    let columns = vec![
+        Column::new("condition", "Condition", 0),
+        Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
+        Column::new("pairs", "Seeds", 0),
+        Column::mean_sd("baseline_cot", "CoT (baseline)", 3),
+        Column::mean_sd("cot", "CoT", 3).lower_is_better(),
+        Column::new("reduction_pct", "Reduction [\\%]", 1).higher_is_better(),
+        Column::new("t", "$t$", 2),
+        Column::new("p", "$p$", 4),
+        Column::new("significance", "", 0),
+        Column::new("diff_ci_low", "$\\Delta$ CI low", 4),
+        Column::new("diff_ci_high", "$\\Delta$ CI high", 4),
+    ];
+    let per_episode = episode_cot(inputs.episodes);
+    let mut rows = Vec::new();
+    let Some((base_id, base_label)) = labels.first() else {
+        return Some(Table {
+            name: format!("{study}_cot_vs_baseline"),
+            caption: String::new(),
+            columns,
+            rows,
+            ..Default::default()
+        });
     };
-    match name {
-        "summary" => {
-            let columns = vec![
-                Column::new("condition", "Condition", 0),
-                Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
-                Column::new("seeds", "Seeds", 0),
-                Column::mean_sd("survival", "Survival", 2).higher_is_better(),
-                Column::mean_sd("tracking_error", "$|v-v^*|$ [m/s]", 3).lower_is_better(),
-                Column::mean_sd("mean_speed", "$\\bar v$ [m/s]", 3),
-                Column::mean_sd("cot", "CoT", 3).lower_is_better(),
-                Column::mean_sd("cot_pos", "CoT$^+$", 3).lower_is_better(),
-                Column::mean_sd("cot_neg", "CoT$^-$", 3).lower_is_better(),
-                Column::mean_sd("gait_symmetry", "Symmetry", 2).higher_is_better(),
-                Column::mean_sd("positive_work_ratio", "$W^+/(W^+{+}W^-)$", 3),
-            ];
-            let mut rows = Vec::new();
-            for (id, label) in labels {
-                for &s in &speeds {
-                    let Some(g) = groups.get(&(id.clone(), s)) else {
-                        continue;
-                    };
-                    let cot: Vec<f64> = g.cot.values().copied().collect();
-                    rows.push(vec![
-                        Cell::Text(label.clone()),
-                        Cell::Number(s as f64 / 1000.0),
-                        Cell::Count(g.survival.len() as i64),
-                        ms(&g.survival),
-                        ms(&g.tracking),
-                        ms(&g.speed),
-                        ms(&cot),
-                        ms(&g.cot_pos),
-                        ms(&g.cot_neg),
-                        ms(&g.symmetry),
-                        ms(&g.positive_ratio),
-                    ]);
-                }
-            }
-            Some(Table {
-                name: format!("{study}_summary"),
-                caption: format!(
-                    "{study}: evaluation under nominal dynamics at fixed commanded speeds \
-                     (mean ± s.d. across seeds; CoT over episodes of at least 0.5 m)"
-                ),
-                columns,
-                rows,
-                ..Default::default()
-            })
-        }
-        "speed_matched" => {
-            let columns = vec![
-                Column::new("condition", "Condition", 0),
-                Column::new("seeds", "Seeds", 0),
-                Column::new("speed_low", "From [m/s]", 2),
-                Column::new("speed_high", "To [m/s]", 2),
-                Column::new("bins", "Bins", 0),
-                Column::mean_sd("cot", "CoT (speed-matched)", 3).lower_is_better(),
-            ];
-            // Realised speeds of the fixed-speed episodes cluster per seed
-            // near each command, so few bins hold every seed of every
-            // condition; the forward-only protocol spreads its commands over
-            // 0.4–1.6 m/s and is binned instead wherever the study has it.
-            let selection = if Selection::ForwardPhase.of(inputs.episodes).next().is_some() {
-                Selection::ForwardPhase
-            } else {
-                Selection::FixedSpeed
+    for (id, label) in labels.iter().skip(1) {
+        for &s in speeds {
+            let (Some(b), Some(c)) = (
+                groups.get(&(base_id.clone(), s)),
+                groups.get(&(id.clone(), s)),
+            ) else {
+                continue;
             };
-            let eps: Vec<speed::Episode> = selection
-                .of(inputs.episodes)
-                .filter_map(|e| {
-                    Some(speed::Episode {
-                        condition: e.condition.clone(),
-                        seed: e.seed,
-                        speed: finite(Some(e.row.record.summary.mean_speed))?,
-                        value: finite(e.row.record.metrics.cot)?,
-                    })
-                })
+            // Paired over the seeds both conditions have.
+            let pairs: Vec<(f64, f64)> = c
+                .cot
+                .iter()
+                .filter_map(|(seed, v)| b.cot.get(seed).map(|bv| (*v, *bv)))
                 .collect();
-            let (rows, note) = match speed::compare(&eps, SPEED_BIN, None) {
-                Ok(m) => (
-                    labels
-                        .iter()
-                        .filter_map(|(id, label)| {
-                            let c = m.conditions.get(id)?;
-                            Some(vec![
-                                Cell::Text(label.clone()),
-                                Cell::Count(m.per_seed.get(id).map_or(0, |s| s.len()) as i64),
-                                Cell::Number(m.range[0]),
-                                Cell::Number(m.range[1]),
-                                Cell::Count(m.bins as i64),
-                                Cell::MeanSd(*c),
-                            ])
-                        })
-                        .collect(),
-                    String::new(),
-                ),
-                Err(e) => (Vec::new(), format!(" No comparison: {e}.")),
+            let (cv, bv): (Vec<f64>, Vec<f64>) = pairs.iter().copied().unzip();
+            let (bm, cm) = (mean(&bv), mean(&cv));
+            let reduction = match (bm, cm) {
+                (Some(bm), Some(cm)) => percent_change(bm, cm).ok().map(|p| -p),
+                _ => None,
             };
-            Some(Table {
-                name: format!("{study}_speed_matched"),
-                caption: format!(
-                    "{study}: speed-matched CoT of the {} ({SPEED_BIN} m/s bins by realised \
-                     speed d/(TΔt) over the range common to all conditions; bins populated by \
-                     every condition and seed){note}",
-                    selection.describe()
+            // One-sided: does the condition lower CoT (Sec. V-A)?
+            let test = ttest::paired(&cv, &bv, Alternative::Less, 0.95).ok();
+            let interval = paired_episode_interval(
+                per_episode.get(&(id.clone(), s)),
+                per_episode.get(&(base_id.clone(), s)),
+            );
+            rows.push(vec![
+                Cell::Text(label.clone()),
+                Cell::Number(s as f64 / 1000.0),
+                Cell::Count(pairs.len() as i64),
+                ms(&bv),
+                ms(&cv),
+                number(reduction),
+                number(test.as_ref().map(|t| t.t)),
+                number(test.as_ref().map(|t| t.p)),
+                Cell::Text(
+                    test.as_ref()
+                        .map(|t| ttest::stars(t.p).to_string())
+                        .unwrap_or_default(),
                 ),
-                columns,
-                rows,
-                ..Default::default()
-            })
+                number(interval.map(|i| i.low)),
+                number(interval.map(|i| i.high)),
+            ]);
         }
-        "cot_vs_baseline" => {
-            let columns = vec![
-                Column::new("condition", "Condition", 0),
-                Column::new("speed", "$v^*$ [m/s]", 1).grouping(),
-                Column::new("pairs", "Seeds", 0),
-                Column::mean_sd("baseline_cot", "CoT (baseline)", 3),
-                Column::mean_sd("cot", "CoT", 3).lower_is_better(),
-                Column::new("reduction_pct", "Reduction [\\%]", 1).higher_is_better(),
-                Column::new("t", "$t$", 2),
-                Column::new("p", "$p$", 4),
-                Column::new("significance", "", 0),
-                Column::new("diff_ci_low", "$\\Delta$ CI low", 4),
-                Column::new("diff_ci_high", "$\\Delta$ CI high", 4),
-            ];
-            let per_episode = episode_cot(inputs.episodes);
-            let mut rows = Vec::new();
-            let Some((base_id, base_label)) = labels.first() else {
-                return Some(Table {
-                    name: format!("{study}_cot_vs_baseline"),
-                    caption: String::new(),
-                    columns,
-                    rows,
-                    ..Default::default()
-                });
-            };
-            for (id, label) in labels.iter().skip(1) {
-                for &s in &speeds {
-                    let (Some(b), Some(c)) = (
-                        groups.get(&(base_id.clone(), s)),
-                        groups.get(&(id.clone(), s)),
-                    ) else {
-                        continue;
-                    };
-                    // Paired over the seeds both conditions have.
-                    let pairs: Vec<(f64, f64)> = c
-                        .cot
-                        .iter()
-                        .filter_map(|(seed, v)| b.cot.get(seed).map(|bv| (*v, *bv)))
-                        .collect();
-                    let (cv, bv): (Vec<f64>, Vec<f64>) = pairs.iter().copied().unzip();
-                    let (bm, cm) = (mean(&bv), mean(&cv));
-                    let reduction = match (bm, cm) {
-                        (Some(bm), Some(cm)) => percent_change(bm, cm).ok().map(|p| -p),
-                        _ => None,
-                    };
-                    // One-sided: does the condition lower CoT (Sec. V-A)?
-                    let test = ttest::paired(&cv, &bv, Alternative::Less, 0.95).ok();
-                    let interval = paired_episode_interval(
-                        per_episode.get(&(id.clone(), s)),
-                        per_episode.get(&(base_id.clone(), s)),
-                    );
-                    rows.push(vec![
-                        Cell::Text(label.clone()),
-                        Cell::Number(s as f64 / 1000.0),
-                        Cell::Count(pairs.len() as i64),
-                        ms(&bv),
-                        ms(&cv),
-                        number(reduction),
-                        number(test.as_ref().map(|t| t.t)),
-                        number(test.as_ref().map(|t| t.p)),
-                        Cell::Text(
-                            test.as_ref()
-                                .map(|t| ttest::stars(t.p).to_string())
-                                .unwrap_or_default(),
-                        ),
-                        number(interval.map(|i| i.low)),
-                        number(interval.map(|i| i.high)),
-                    ]);
-                }
-            }
-            Some(Table {
-                name: format!("{study}_cot_vs_baseline"),
-                caption: format!(
-                    "{study}: CoT reduction relative to {base_label} at fixed commanded \
-                     speeds (paired over seeds; \
-                     one-sided paired t-test, H1: lower CoT; * p < 0.05, ** p < 0.01, \
-                     *** p < 0.001); Δ CI: 95% BCa bootstrap interval of the mean CoT \
-                     difference (condition − baseline) over episodes paired by seed and \
-                     episode, which share their reset draws ({EPISODE_RESAMPLES} resamples, \
-                     seed 0)"
-                ),
-                columns,
-                rows,
-                ..Default::default()
-            })
-        }
-        "appd1" => Some(appd1(study, labels, &groups, &speeds, inputs.full)),
-        "appd2" => Some(appd2(study, labels, &groups, &speeds, inputs.full)),
-        "permanent_tilt" => Some(permanent_tilt(study, labels, &groups, &speeds)),
-        "hardware" => Some(hardware(study, inputs)),
-        "apparch" => Some(apparch(study, labels, inputs.episodes)),
-        "sim2real" => Some(sim2real(study, labels, inputs)),
-        "tilt_sweep" => Some(tilt_sweep(study, labels, inputs)),
-        "joint_phase" => Some(joint_phase(study, labels, inputs.episodes)),
-        "work_share" => Some(work_share(study, labels, inputs.episodes)),
-        "omni_direction" => Some(omni_direction(study, labels, inputs.episodes)),
-        "push_recovery" => Some(push_recovery(study, labels, inputs.episodes)),
-        "omni_forward" => Some(omni_forward(study, labels, inputs.episodes)),
-        "factorial" => Some(factorial(study, labels, inputs)),
-        _ => None,
     }
+    Some(Table {
+        name: format!("{study}_cot_vs_baseline"),
+        caption: format!(
+            "{study}: CoT reduction relative to {base_label} at fixed commanded \
+             speeds (paired over seeds; \
+             one-sided paired t-test, H1: lower CoT; * p < 0.05, ** p < 0.01, \
+             *** p < 0.001); Δ CI: 95% BCa bootstrap interval of the mean CoT \
+             difference (condition − baseline) over episodes paired by seed and \
+             episode, which share their reset draws ({EPISODE_RESAMPLES} resamples, \
+             seed 0)"
+        ),
+        columns,
+        rows,
+        ..Default::default()
+    })
 }
 
 /// A commanded speed in mm/s as the paper heads its columns (`1.0`).
@@ -2358,19 +2481,24 @@ mod tests {
 
     #[test]
     fn the_papers_table_names_resolve_to_ours() {
-        assert_eq!(resolve("appf1"), Some("omni_direction"));
-        assert_eq!(resolve("appf2"), Some("omni_direction"));
-        assert_eq!(resolve("omni"), Some("omni_forward"));
-        assert_eq!(resolve("appjoint2"), Some("joint_phase"));
-        assert_eq!(resolve("appd1"), Some("appd1"));
-        assert_eq!(resolve("nope"), None);
-        // Every name resolves to a table `build` knows.
-        for (name, _) in TABLES.iter().chain(PAPER_NAMES.iter()) {
-            let t = resolve(name).unwrap();
-            assert!(
-                build(t, "s", &labels(), &inputs(&[], None)).is_some(),
-                "{name}"
-            );
+        let ours = |n: &str| resolve(n).map(|t| t.name);
+        assert_eq!(ours("appf1"), Some("omni_direction"));
+        assert_eq!(ours("appf2"), Some("omni_direction"));
+        assert_eq!(ours("omni"), Some("omni_forward"));
+        assert_eq!(ours("appjoint2"), Some("joint_phase"));
+        assert_eq!(ours("appd1"), Some("appd1"));
+        assert_eq!(ours("nope"), None);
+        // Names are unique, ours and the paper's together, and each builds.
+        let mut names = std::collections::BTreeSet::new();
+        for t in TABLES {
+            for name in std::iter::once(&t.name).chain(t.paper_names) {
+                assert!(names.insert(*name), "{name} twice");
+                assert_eq!(resolve(name).map(|d| d.name), Some(t.name));
+                assert!(
+                    build(name, "s", &labels(), &inputs(&[], None)).is_some(),
+                    "{name}"
+                );
+            }
         }
     }
 
