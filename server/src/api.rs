@@ -913,10 +913,10 @@ async fn list_figures(
     s.store.study(id).await?;
     let list: Vec<_> = figures::FIGURES
         .iter()
-        .map(|(name, what)| FigureEntry {
-            name,
-            description: what,
-            svg: format!("/api/studies/{id}/figures/{name}.svg"),
+        .map(|f| FigureEntry {
+            name: f.name,
+            description: f.description,
+            svg: format!("/api/studies/{id}/figures/{}.svg", f.name),
         })
         .collect();
     Ok(axum::Json(list).into_response())
@@ -960,11 +960,9 @@ async fn get_figure(
 ) -> Result<Response> {
     let id = parse_id("study", &id)?;
     let name = file.strip_suffix(".svg").unwrap_or(&file);
-    if !figures::FIGURES.iter().any(|(n, _)| *n == name) {
-        return Err(ServerError::not_found("figure", name));
-    }
+    let def = figures::find(name).ok_or_else(|| ServerError::not_found("figure", name))?;
     let detail = s.store.study(id).await?;
-    let records = StudyRecords::load(&s.store, id, figures::needs_curves(name)).await?;
+    let records = StudyRecords::load(&s.store, id, def.reads == tables::Reads::Curves).await?;
     let svg = figures::render(name, &detail.condition_labels, &records.inputs())
         .ok_or_else(|| ServerError::not_found("figure", name))?
         .map_err(ServerError::Figure)?;

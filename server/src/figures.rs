@@ -17,48 +17,77 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::store::StudyEpisode;
-use crate::tables::{Inputs, Selection, finite};
+use crate::tables::{Inputs, Reads, Selection, finite};
 
-/// Figures every study offers: (name, what it shows).
-pub const FIGURES: [(&str, &str); 6] = [
-    (
-        "cot_decomp",
-        "CoT by commanded speed, each bar split into CoT⁺ (dark) and CoT⁻ (light), error bars \
+/// One figure: its name, what it shows, what it reads and how it is drawn
+/// (the list endpoint, the OpenAPI enum of figure files and rendering all
+/// read [`FIGURES`]).
+pub struct FigureDef {
+    /// Its name (`cot_decomp`; the file is `NAME.svg`).
+    pub name: &'static str,
+    /// What it shows.
+    pub description: &'static str,
+    /// What it reads.
+    pub reads: Reads,
+    /// Draws it from the condition labels and the study's inputs.
+    draw: Draw,
+}
+
+/// A figure's drawing function: condition labels and inputs to SVG.
+type Draw = fn(&[(String, String)], &Inputs) -> Result<String, DrawError>;
+
+/// Figures every study offers, in the order the list endpoint gives them.
+pub const FIGURES: &[FigureDef] = &[
+    FigureDef {
+        name: "cot_decomp",
+        description: "CoT by commanded speed, each bar split into CoT⁺ (dark) and CoT⁻ (light), error bars \
          the s.d. of total CoT across seeds (Fig. cot_decomp)",
-    ),
-    (
-        "gait_emergence",
-        "Emergence of sustained stepping: mean step events per episode and the fraction of \
+        reads: Reads::Episodes,
+        draw: |l, i| draw_cot_decomp(l, &cot_decomp_data(l, i.episodes)),
+    },
+    FigureDef {
+        name: "gait_emergence",
+        description: "Emergence of sustained stepping: mean step events per episode and the fraction of \
          episodes with ≥ 5, smoothed, mean ± s.d. over seeds (Fig. gait_emergence)",
-    ),
-    (
-        "tilt_sweep",
-        "Work per metre W⁺/d and (W⁺ + W⁻)/d against each condition's initial tilt, mean ± s.d. \
+        reads: Reads::Curves,
+        draw: |l, i| draw_emergence(l, &emergence_data(l, i.curves)),
+    },
+    FigureDef {
+        name: "tilt_sweep",
+        description: "Work per metre W⁺/d and (W⁺ + W⁻)/d against each condition's initial tilt, mean ± s.d. \
          over seeds (Table tilt_sweep)",
-    ),
-    (
-        "joint_power_phase",
-        "Sagittal ankle, knee and hip power over the stride (touchdown to touchdown), \
+        reads: Reads::Episodes,
+        draw: |l, i| draw_tilt_sweep(&tilt_sweep_data(l, i.tilts, i.episodes)),
+    },
+    FigureDef {
+        name: "joint_power_phase",
+        description: "Sagittal ankle, knee and hip power over the stride (touchdown to touchdown), \
          speed-matched over 0.5–1.4 m/s, mean ± s.d. over seeds, toe-off marked \
          (Fig. joint_power_phase)",
-    ),
-    (
-        "hardware_improvement",
-        "Improvement of Ours over Baseline on hardware by commanded direction: ΔCoT (solid) \
+        reads: Reads::Episodes,
+        draw: |l, i| draw_joint_power(l, &joint_power_data(l, i.episodes)),
+    },
+    FigureDef {
+        name: "hardware_improvement",
+        description: "Improvement of Ours over Baseline on hardware by commanded direction: ΔCoT (solid) \
          and ΔCoT⁺ (light), without AMP (green) and with AMP (red); positive is more \
          efficient for Ours, distances recovered from onboard sensing (Fig. real (b))",
-    ),
-    (
-        "joint_work_share",
-        "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups, \
+        reads: Reads::Traversals,
+        draw: |_, i| draw_hardware(&crate::tables::hardware_cells(i)),
+    },
+    FigureDef {
+        name: "joint_work_share",
+        description: "Shares of positive work among the sagittal ankle-pitch, knee and hip-pitch groups, \
          speed-matched over 0.5–1.4 m/s, with the human walking reference \
          (Fig. joint_work_share)",
-    ),
+        reads: Reads::Episodes,
+        draw: |l, i| draw_work_share(&work_share_data(l, i.episodes)),
+    },
 ];
 
-/// Whether figure `name` reads the training curves.
-pub fn needs_curves(name: &str) -> bool {
-    name == "gait_emergence"
+/// The figure named `name`; None for an unknown name.
+pub fn find(name: &str) -> Option<&'static FigureDef> {
+    FIGURES.iter().find(|f| f.name == name)
 }
 
 /// Why a figure could not be drawn.
@@ -124,15 +153,8 @@ pub fn render(
         .map(|(id, l)| (id.clone(), analysis::report::without_control_chars(l)))
         .collect();
     let labels = labels.as_slice();
-    Some(match name {
-        "cot_decomp" => draw_cot_decomp(labels, &cot_decomp_data(labels, inputs.episodes)),
-        "gait_emergence" => draw_emergence(labels, &emergence_data(labels, inputs.curves)),
-        "tilt_sweep" => draw_tilt_sweep(&tilt_sweep_data(labels, inputs.tilts, inputs.episodes)),
-        "joint_power_phase" => draw_joint_power(labels, &joint_power_data(labels, inputs.episodes)),
-        "joint_work_share" => draw_work_share(&work_share_data(labels, inputs.episodes)),
-        "hardware_improvement" => draw_hardware(&crate::tables::hardware_cells(inputs)),
-        _ => return None,
-    })
+    let def = find(name)?;
+    Some((def.draw)(labels, inputs))
 }
 
 /// One bar of Fig. cot_decomp.
@@ -1368,9 +1390,9 @@ mod tests {
             amp_rewards: &BTreeMap::new(),
             traversals: &[],
         };
-        for (name, _) in FIGURES {
-            let svg = render(name, &labels(), &none).unwrap().unwrap();
-            assert!(svg.starts_with("<svg"), "{name}");
+        for f in FIGURES {
+            let svg = render(f.name, &labels(), &none).unwrap().unwrap();
+            assert!(svg.starts_with("<svg"), "{}", f.name);
         }
         assert!(render("nope", &labels(), &none).is_none());
     }

@@ -96,7 +96,7 @@ pub struct FigureFile;
 
 impl PartialSchema for FigureFile {
     fn schema() -> RefOr<Schema> {
-        let names = crate::figures::FIGURES.iter().map(|(n, _)| *n);
+        let names = crate::figures::FIGURES.iter().map(|f| f.name);
         one_of(
             names
                 .flat_map(|n| [n.to_string(), format!("{n}.svg")])
