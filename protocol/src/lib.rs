@@ -67,7 +67,7 @@ impl RunStatus {
 pub struct SubmitStudy {
     /// The definition: a TOML document as a string, or the same structure as
     /// a JSON object.
-    #[schema(value_type = Object)]
+    #[schema(schema_with = definition_schema)]
     pub definition: serde_json::Value,
     /// The scale every run uses (`paper`, `laptop`, `smoke`, or one the
     /// definition adds).
@@ -89,6 +89,24 @@ pub struct SubmitStudy {
     #[serde(default)]
     #[schema(minimum = 1, maximum = 100)]
     pub max_attempts: Option<u32>,
+}
+
+/// [`SubmitStudy::definition`]'s schema: a string (TOML text) or an object.
+fn definition_schema() -> utoipa::openapi::schema::Schema {
+    use utoipa::openapi::schema::{ObjectBuilder, OneOfBuilder, Type};
+    OneOfBuilder::new()
+        .item(
+            ObjectBuilder::new()
+                .schema_type(Type::String)
+                .description(Some("A study file's TOML text")),
+        )
+        .item(
+            ObjectBuilder::new()
+                .schema_type(Type::Object)
+                .description(Some("The same structure as a JSON object")),
+        )
+        .build()
+        .into()
 }
 
 /// The answer to a submission.
