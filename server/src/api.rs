@@ -282,6 +282,46 @@ fn parse_body<T: DeserializeOwned>(body: &[u8]) -> Result<T> {
     })
 }
 
+/// A study's id from the route's `{id}`: refused, naming `study`, unless a
+/// positive integer.
+struct StudyId(i64);
+
+/// A run's id from the route's `{id}`, likewise (naming `run`).
+struct RunId(i64);
+
+/// The route's `{id}` as `what`'s id.
+async fn path_id<S: Send + Sync>(
+    parts: &mut axum::http::request::Parts,
+    state: &S,
+    what: &'static str,
+) -> Result<i64> {
+    use axum::extract::FromRequestParts;
+    let Path(params) =
+        Path::<std::collections::HashMap<String, String>>::from_request_parts(parts, state)
+            .await
+            .map_err(|e| ServerError::invalid(what, e.body_text()))?;
+    let raw = params
+        .get("id")
+        .ok_or_else(|| ServerError::invalid(what, "the route has no id"))?;
+    parse_id(what, raw)
+}
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for StudyId {
+    type Rejection = ServerError;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self> {
+        path_id(parts, state, "study").await.map(StudyId)
+    }
+}
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for RunId {
+    type Rejection = ServerError;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self> {
+        path_id(parts, state, "run").await.map(RunId)
+    }
+}
+
 fn parse_id(what: &'static str, raw: &str) -> Result<i64> {
     raw.parse::<i64>()
         .ok()
@@ -385,10 +425,9 @@ pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
 async fn add_traversals(
     State(s): Shared,
     _auth: SubmitToken,
-    Path(id): Path<String>,
+    StudyId(id): StudyId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     let batch: protocol::TraversalBatch<Recovery> = parse_body(&body)?;
     if batch.rows.is_empty() {
         return Err(ServerError::invalid(
@@ -466,9 +505,8 @@ struct TraversalsStored {
 async fn list_traversals(
     State(s): Shared,
     _read: ReadAccess,
-    Path(id): Path<String>,
+    StudyId(id): StudyId,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     s.store.study(id).await?;
     Ok(axum::Json(s.store.traversals(id).await?).into_response())
 }
@@ -655,12 +693,7 @@ async fn list_studies(
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
-async fn get_study(
-    State(s): Shared,
-    _read: ReadAccess,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    let id = parse_id("study", &id)?;
+async fn get_study(State(s): Shared, _read: ReadAccess, StudyId(id): StudyId) -> Result<Response> {
     Ok(axum::Json(s.store.study(id).await?).into_response())
 }
 
@@ -676,9 +709,8 @@ async fn get_study(
 async fn list_tables(
     State(s): Shared,
     _read: ReadAccess,
-    Path(id): Path<String>,
+    StudyId(id): StudyId,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     s.store.study(id).await?;
     let list: Vec<_> = tables::TABLES
         .iter()
@@ -734,10 +766,10 @@ struct TableQuery {
 async fn get_table(
     State(s): Shared,
     _read: ReadAccess,
-    Path((id, name)): Path<(String, String)>,
+    StudyId(id): StudyId,
+    Path((_, name)): Path<(String, String)>,
     Query(q): Query<TableQuery>,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     let detail = s.store.study(id).await?;
     // The paper's names (appf1, omni, …) are accepted as well as ours.
     let def = tables::resolve(&name).ok_or_else(|| ServerError::not_found("table", &name))?;
@@ -907,9 +939,8 @@ impl StudyRecords {
 async fn list_figures(
     State(s): Shared,
     _read: ReadAccess,
-    Path(id): Path<String>,
+    StudyId(id): StudyId,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     s.store.study(id).await?;
     let list: Vec<_> = figures::FIGURES
         .iter()
@@ -955,10 +986,10 @@ struct FigureQuery {
 async fn get_figure(
     State(s): Shared,
     _read: ReadAccess,
-    Path((id, file)): Path<(String, String)>,
+    StudyId(id): StudyId,
+    Path((_, file)): Path<(String, String)>,
     Query(q): Query<FigureQuery>,
 ) -> Result<Response> {
-    let id = parse_id("study", &id)?;
     let name = file.strip_suffix(".svg").unwrap_or(&file);
     let def = figures::find(name).ok_or_else(|| ServerError::not_found("figure", name))?;
     let detail = s.store.study(id).await?;
@@ -1082,8 +1113,7 @@ async fn list_runs(
     responses((status = 200, description = "The run", body = RunInfo), (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError)),
     security((), ("submit" = []), ("worker" = []))
 )]
-async fn get_run(State(s): Shared, _read: ReadAccess, Path(id): Path<String>) -> Result<Response> {
-    let id = parse_id("run", &id)?;
+async fn get_run(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Result<Response> {
     Ok(axum::Json(s.store.run(id).await?).into_response())
 }
 
@@ -1096,12 +1126,7 @@ async fn get_run(State(s): Shared, _read: ReadAccess, Path(id): Path<String>) ->
     ),
     security(("submit" = []))
 )]
-async fn cancel_run(
-    State(s): Shared,
-    _auth: SubmitToken,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    let id = parse_id("run", &id)?;
+async fn cancel_run(State(s): Shared, _auth: SubmitToken, RunId(id): RunId) -> Result<Response> {
     Ok(axum::Json(s.store.cancel(id).await?).into_response())
 }
 
@@ -1114,12 +1139,7 @@ async fn cancel_run(
     ),
     security(("submit" = []))
 )]
-async fn retry_run(
-    State(s): Shared,
-    _auth: SubmitToken,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    let id = parse_id("run", &id)?;
+async fn retry_run(State(s): Shared, _auth: SubmitToken, RunId(id): RunId) -> Result<Response> {
     Ok(axum::Json(s.store.retry(id).await?).into_response())
 }
 
@@ -1132,12 +1152,7 @@ async fn retry_run(
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
-async fn run_curve(
-    State(s): Shared,
-    _read: ReadAccess,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    let id = parse_id("run", &id)?;
+async fn run_curve(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Result<Response> {
     Ok(axum::Json(s.store.curve(id).await?).into_response())
 }
 
@@ -1150,12 +1165,7 @@ async fn run_curve(
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
-async fn run_episodes(
-    State(s): Shared,
-    _read: ReadAccess,
-    Path(id): Path<String>,
-) -> Result<Response> {
-    let id = parse_id("run", &id)?;
+async fn run_episodes(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Result<Response> {
     Ok(axum::Json(s.store.episodes(id).await?).into_response())
 }
 
@@ -1201,10 +1211,9 @@ async fn claim(State(s): Shared, _auth: WorkerToken, body: Bytes) -> Result<Resp
 async fn heartbeat(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     Ok(axum::Json(s.store.heartbeat(id, &l.lease, s.lease_seconds).await?).into_response())
 }
@@ -1222,10 +1231,9 @@ async fn heartbeat(
 async fn add_curve(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let b: CurveBatch = parse_body(&body)?;
     let rows = b
         .rows
@@ -1273,10 +1281,9 @@ async fn add_curve(
 async fn add_episodes(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let b: EpisodeBatch = parse_body(&body)?;
     // Typed here, so a record the tables could not read is refused whole
     // (422 naming the row and field) before anything is written.
@@ -1354,11 +1361,10 @@ async fn put_checkpoint(
     State(s): Shared,
     _auth: WorkerToken,
     headers: HeaderMap,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     Query(q): Query<CheckpointQuery>,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let lease = lease_header(&headers)?;
     let raw = q
         .update
@@ -1391,9 +1397,8 @@ async fn get_checkpoint(
     State(s): Shared,
     _auth: WorkerToken,
     headers: HeaderMap,
-    Path(id): Path<String>,
+    RunId(id): RunId,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let lease = lease_header(&headers)?;
     s.store.verify_lease(id, &lease).await?;
     let (update, path) = s
@@ -1428,10 +1433,9 @@ async fn get_checkpoint(
 async fn complete(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     s.store.complete(id, &l.lease).await?;
     tracing::info!("run {id} succeeded");
@@ -1451,10 +1455,9 @@ async fn complete(
 async fn fail(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let f: FailRequest = parse_body(&body)?;
     let status = s.store.fail(id, &f.lease, &f.reason, f.permanent).await?;
     tracing::warn!(
@@ -1478,10 +1481,9 @@ async fn fail(
 async fn release(
     State(s): Shared,
     _auth: WorkerToken,
-    Path(id): Path<String>,
+    RunId(id): RunId,
     body: Bytes,
 ) -> Result<Response> {
-    let id = parse_id("run", &id)?;
     let l: Lease = parse_body(&body)?;
     s.store.release(id, &l.lease).await?;
     tracing::info!("run {id} released back to the queue");
