@@ -418,7 +418,6 @@ pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
     responses(
         (status = 201, description = "Stored, all of them (one already stored is skipped)", body = TraversalsStored),
         (status = 200, description = "Every one was already stored: nothing new", body = TraversalsStored),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such study", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("submit" = []))
 )]
@@ -498,7 +497,6 @@ struct TraversalsStored {
     params(("id" = i64, Path, description = "Study id", minimum = 1)),
     responses(
         (status = 200, description = "The hardware traversals imported with the study", body = [TraversalRow<Recovery>]),
-        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -518,7 +516,6 @@ async fn list_traversals(
     responses(
         (status = 201, description = "The study and its runs, queued", body = Submitted),
         (status = 200, description = "The same keyed submission again: the study it made; nothing new", body = Submitted),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("submit" = []))
 )]
@@ -661,10 +658,8 @@ struct StudiesQuery {
         ("before" = Option<i64>, Query, description = "Only studies with a smaller id (the cursor of the previous page)", minimum = 1),
     ),
     responses(
-        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
         (status = 200, description = "Studies, newest first, with their run counts by status; a full page names the next in `x-next-page`", body = Vec<StudyInfo>,
             headers(("x-next-page" = String, description = "The query of the next page (`before=ID`)"))),
-        (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -689,7 +684,6 @@ async fn list_studies(
     params(("id" = i64, Path, description = "Study id", minimum = 1)),
     responses(
         (status = 200, description = "The study, its condition labels, overrides and definition", body = StudyDetail),
-        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -702,7 +696,6 @@ async fn get_study(State(s): Shared, _read: ReadAccess, StudyId(id): StudyId) ->
     params(("id" = i64, Path, description = "Study id", minimum = 1)),
     responses(
         (status = 200, description = "The tables a study can be exported as", body = Vec<TableEntry>),
-        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -753,13 +746,12 @@ struct TableQuery {
         ("format" = Option<TableFormat>, Query, description = "json (the default), csv or latex"),
     ),
     responses(
-        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
         (status = 200, description = "The table", content(
             (Object = "application/json"),
             (String = "text/csv"),
             (String = "application/x-latex"),
         )),
-        (status = 404, description = "No such study or table", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+        (status = 404, description = "No such study or table", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -932,7 +924,6 @@ impl StudyRecords {
     params(("id" = i64, Path, description = "Study id", minimum = 1)),
     responses(
         (status = 200, description = "The figures of a study", body = Vec<FigureEntry>),
-        (status = 404, description = "No such study", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -977,9 +968,8 @@ struct FigureQuery {
         ("download" = Option<String>, Query, description = "Present: sent as an attachment"),
     ),
     responses(
-        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
         (status = 200, description = "The figure", content((String = "image/svg+xml"))),
-        (status = 404, description = "No such study or figure", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+        (status = 404, description = "No such study or figure", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -1062,10 +1052,8 @@ fn page<T: serde::Serialize>(rows: &[T], limit: i64, cursor: Option<String>) -> 
         ("limit" = Option<i64>, Query, description = "Page size", minimum = 1, maximum = 1000),
     ),
     responses(
-        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
         (status = 200, description = "Runs, oldest first; a full page names the next in `x-next-page`", body = Vec<RunInfo>,
             headers(("x-next-page" = String, description = "The query of the next page (`after=ID`)"))),
-        (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -1110,7 +1098,7 @@ async fn list_runs(
 #[utoipa::path(
     get, path = "/api/runs/{id}", tag = "runs",
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
-    responses((status = 200, description = "The run", body = RunInfo), (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError)),
+    responses((status = 200, description = "The run", body = RunInfo)),
     security((), ("submit" = []), ("worker" = []))
 )]
 async fn get_run(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Result<Response> {
@@ -1121,8 +1109,7 @@ async fn get_run(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Resul
     post, path = "/api/runs/{id}/cancel", tag = "runs",
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
     responses(
-        (status = 200, description = "Cancelled (its worker hears at its next heartbeat)", body = RunInfo),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The run has already ended", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+        (status = 200, description = "Cancelled (its worker hears at its next heartbeat)", body = RunInfo), (status = 409, description = "The run has already ended", body = ApiError),
     ),
     security(("submit" = []))
 )]
@@ -1134,8 +1121,7 @@ async fn cancel_run(State(s): Shared, _auth: SubmitToken, RunId(id): RunId) -> R
     post, path = "/api/runs/{id}/retry", tag = "runs",
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
     responses(
-        (status = 200, description = "Queued again with fresh attempts", body = RunInfo),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The run has not failed or been cancelled", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+        (status = 200, description = "Queued again with fresh attempts", body = RunInfo), (status = 409, description = "The run has not failed or been cancelled", body = ApiError),
     ),
     security(("submit" = []))
 )]
@@ -1148,7 +1134,6 @@ async fn retry_run(State(s): Shared, _auth: SubmitToken, RunId(id): RunId) -> Re
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
     responses(
         (status = 200, description = "The training log, one object per update (`locomotion::run::UpdateLog`)", body = Vec<Object>),
-        (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -1161,7 +1146,6 @@ async fn run_curve(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> Res
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
     responses(
         (status = 200, description = "The evaluation episodes, one record each", body = Vec<EpisodeRow>),
-        (status = 404, description = "No such run", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security((), ("submit" = []), ("worker" = []))
 )]
@@ -1175,7 +1159,6 @@ async fn run_episodes(State(s): Shared, _read: ReadAccess, RunId(id): RunId) -> 
     responses(
         (status = 200, description = "The oldest queued run, under a lease", body = Claim),
         (status = 204, description = "Nothing is queued"),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1204,7 +1187,6 @@ async fn claim(State(s): Shared, _auth: WorkerToken, body: Bytes) -> Result<Resp
     request_body = Lease,
     responses(
         (status = 200, description = "The lease renewed; whether the run was cancelled", body = HeartbeatReply),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1224,7 +1206,6 @@ async fn heartbeat(
     request_body = CurveBatch,
     responses(
         (status = 200, description = "Stored (an update already stored is skipped)", body = RowsStored),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1274,7 +1255,6 @@ async fn add_curve(
     request_body = EpisodeBatch,
     responses(
         (status = 200, description = "Stored (an episode already stored is skipped)", body = RowsStored),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1351,9 +1331,7 @@ struct CheckpointQuery {
     ),
     request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "The checkpoint (safetensors)"),
     responses(
-        (status = 400, description = "A query string that cannot be read (a key given twice)", body = ApiError),
         (status = 200, description = "Stored: the run's resume point", body = CheckpointStored),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1388,8 +1366,7 @@ async fn put_checkpoint(
     ),
     responses(
         (status = 200, description = "The run's latest checkpoint", content_type = "application/octet-stream", body = Vec<u8>,
-            headers(("x-pdwlab-update" = i64, description = "Its update (`protocol::UPDATE_HEADER`)"))),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run or checkpoint", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+            headers(("x-pdwlab-update" = i64, description = "Its update (`protocol::UPDATE_HEADER`)"))), (status = 404, description = "No such run or checkpoint", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1425,8 +1402,7 @@ async fn get_checkpoint(
     params(("id" = i64, Path, description = "Run id", minimum = 1)),
     request_body = Lease,
     responses(
-        (status = 200, description = "Succeeded", body = RunInfo),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "Not this lease's, or updates or episodes are missing", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
+        (status = 200, description = "Succeeded", body = RunInfo), (status = 409, description = "Not this lease's, or updates or episodes are missing", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1448,7 +1424,6 @@ async fn complete(
     request_body = FailRequest,
     responses(
         (status = 200, description = "Queued again while attempts remain, else failed", body = RunInfo),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]
@@ -1474,7 +1449,6 @@ async fn fail(
     request_body = Lease,
     responses(
         (status = 200, description = "Queued again, the attempt given back (a stopped worker)", body = RunInfo),
-        (status = 401, description = "No token, or the wrong one", body = ApiError), (status = 404, description = "No such run", body = ApiError), (status = 409, description = "The lease is not (or no longer) this run's", body = ApiError), (status = 413, description = "The body is larger than the route accepts", body = ApiError), (status = 422, description = "Refused: the body names the field and the problem", body = ApiError),
     ),
     security(("worker" = []))
 )]

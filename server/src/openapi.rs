@@ -144,8 +144,93 @@ pub fn document() -> &'static serde_json::Value {
     DOC.get_or_init(|| {
         let mut doc = crate::api::openapi_document();
         doc.info.version = env!("CARGO_PKG_VERSION").to_string();
-        serde_json::to_value(&doc).unwrap_or_default()
+        let mut doc = serde_json::to_value(&doc).unwrap_or_default();
+        add_refusals(&mut doc);
+        doc
     })
+}
+
+/// The refusals every operation of a given shape can answer, each an
+/// `ApiError`, added where its annotation does not name them with a
+/// description of its own: 401 where a token is required (the token
+/// extractors), 404 and 422 where the path holds an id (`StudyId`,
+/// `RunId`), 409 where a worker call names a run (its lease is checked),
+/// 400 where there is a query string (a key given twice), 413 and
+/// 422 where a body is read (`parse_body` and the body limits), 422 where a
+/// parameter is checked.
+fn add_refusals(doc: &mut serde_json::Value) {
+    use serde_json::{Value, json};
+    let refusal = |description: &str| {
+        json!({
+            "description": description,
+            "content": { "application/json": { "schema": { "$ref": "#/components/schemas/ApiError" } } }
+        })
+    };
+    let Some(paths) = doc.get_mut("paths").and_then(Value::as_object_mut) else {
+        return;
+    };
+    for (path, item) in paths.iter_mut() {
+        let Some(item) = item.as_object_mut() else {
+            continue;
+        };
+        let missing = if path.starts_with("/api/studies/") {
+            "No such study"
+        } else {
+            "No such run"
+        };
+        for op in item.values_mut() {
+            let params: Vec<(String, String)> = op["parameters"]
+                .as_array()
+                .map(|ps| {
+                    ps.iter()
+                        .map(|p| {
+                            let field = |k: &str| p[k].as_str().unwrap_or_default().to_string();
+                            (field("name"), field("in"))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let secured = op["security"].as_array().is_some_and(|reqs| {
+                reqs.iter()
+                    .all(|r| r.as_object().is_some_and(|o| !o.is_empty()))
+            });
+            let body = op.get("requestBody").is_some();
+            let has_id = params.iter().any(|(n, at)| n == "id" && at == "path");
+            let worker = secured
+                && op["security"]
+                    .as_array()
+                    .is_some_and(|reqs| reqs.iter().all(|r| r.get("worker").is_some()));
+            let mut add = Vec::new();
+            if secured {
+                add.push(("401", "No token, or the wrong one"));
+            }
+            if has_id {
+                add.push(("404", missing));
+            }
+            if worker && has_id {
+                add.push(("409", "The lease is not (or no longer) this run's"));
+            }
+            if params.iter().any(|(_, at)| at == "query") {
+                add.push((
+                    "400",
+                    "A query string that cannot be read (a key given twice)",
+                ));
+            }
+            if body {
+                add.push(("413", "The body is larger than the route accepts"));
+            }
+            if body || !params.is_empty() {
+                add.push(("422", "Refused: the error names the field and the problem"));
+            }
+            if let Some(responses) = op.get_mut("responses").and_then(Value::as_object_mut) {
+                for (status, description) in add {
+                    responses
+                        .entry(status)
+                        .or_insert_with(|| refusal(description));
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
