@@ -27,37 +27,51 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol * (1.0 + b.abs())
 }
 
-#[test]
-fn paired_t_matches_scipy_ttest_rel() {
+/// A t-test's result against scipy's for each alternative (`fixture[key]`).
+fn assert_matches_scipy(key: &str, n: usize, test: impl Fn(Alternative) -> ttest::TTest) {
     let f = fixture();
-    let (a, b) = (vec(&f["a"]), vec(&f["b"]));
     for (name, alt) in [
         ("two-sided", Alternative::TwoSided),
         ("less", Alternative::Less),
         ("greater", Alternative::Greater),
     ] {
-        let want = &f["paired_t"][name];
-        let got = ttest::paired(&a, &b, alt, 0.95).unwrap();
-        assert_eq!(got.n, 5);
-        assert!(close(got.t, want["t"].as_f64().unwrap(), 1e-10), "{name} t");
+        let want = &f[key][name];
+        let got = test(alt);
+        assert_eq!(got.n, n, "{key} {name}");
+        assert!(
+            close(got.t, want["t"].as_f64().unwrap(), 1e-10),
+            "{key} {name} t"
+        );
+        assert!(
+            close(got.df, want["df"].as_f64().unwrap(), 1e-10),
+            "{key} {name} df"
+        );
         assert!(
             close(got.p, want["p"].as_f64().unwrap(), 1e-8),
-            "{name} p {} vs {}",
+            "{key} {name} p {} vs {}",
             got.p,
             want["p"]
         );
-        assert_eq!(got.df, want["df"].as_f64().unwrap());
         for (g, w) in [
             (got.ci_low, &want["ci_low"]),
             (got.ci_high, &want["ci_high"]),
         ] {
             match (g, w.as_f64()) {
-                (Some(g), Some(w)) => assert!(close(g, w, 1e-8), "{name} ci {g} vs {w}"),
+                (Some(g), Some(w)) => assert!(close(g, w, 1e-8), "{key} {name} ci {g} vs {w}"),
                 (None, None) => {}
-                other => panic!("{name}: interval ends differ: {other:?}"),
+                other => panic!("{key} {name}: interval ends differ: {other:?}"),
             }
         }
     }
+}
+
+#[test]
+fn paired_t_matches_scipy_ttest_rel() {
+    let f = fixture();
+    let (a, b) = (vec(&f["a"]), vec(&f["b"]));
+    assert_matches_scipy("paired_t", 5, |alt| {
+        ttest::paired(&a, &b, alt, 0.95).unwrap()
+    });
     assert!(ttest::paired(&a, &b[..4], Alternative::TwoSided, 0.95).is_err());
 }
 
@@ -65,36 +79,7 @@ fn paired_t_matches_scipy_ttest_rel() {
 fn welch_t_matches_scipy_ttest_ind_with_unequal_variances() {
     let f = fixture();
     let (x, b) = (vec(&f["welch_t"]["x"]), vec(&f["b"]));
-    for (name, alt) in [
-        ("two-sided", Alternative::TwoSided),
-        ("less", Alternative::Less),
-        ("greater", Alternative::Greater),
-    ] {
-        let want = &f["welch_t"][name];
-        let got = ttest::welch(&x, &b, alt, 0.95).unwrap();
-        assert_eq!(got.n, 8);
-        assert!(close(got.t, want["t"].as_f64().unwrap(), 1e-10), "{name} t");
-        assert!(
-            close(got.df, want["df"].as_f64().unwrap(), 1e-10),
-            "{name} df"
-        );
-        assert!(
-            close(got.p, want["p"].as_f64().unwrap(), 1e-8),
-            "{name} p {} vs {}",
-            got.p,
-            want["p"]
-        );
-        for (g, w) in [
-            (got.ci_low, &want["ci_low"]),
-            (got.ci_high, &want["ci_high"]),
-        ] {
-            match (g, w.as_f64()) {
-                (Some(g), Some(w)) => assert!(close(g, w, 1e-8), "{name} ci {g} vs {w}"),
-                (None, None) => {}
-                other => panic!("{name}: interval ends differ: {other:?}"),
-            }
-        }
-    }
+    assert_matches_scipy("welch_t", 8, |alt| ttest::welch(&x, &b, alt, 0.95).unwrap());
     // One traversal has no variance to test against.
     assert!(ttest::welch(&x, &b[..1], Alternative::TwoSided, 0.95).is_err());
 }

@@ -34,6 +34,12 @@ async fn store_with_runs(tag: &str, seeds: &[u64], attempts: u32) -> (Store, Clo
     let dir = temp_dir(tag);
     let clock = Clock::manual(T0);
     let store = Store::open_with_clock(&dir, clock.clone()).await.unwrap();
+    add_study(&store, seeds, &["flat"], attempts).await;
+    (store, clock, dir)
+}
+
+/// Submits the forward study's `conditions` × `seeds` at smoke scale.
+async fn add_study(store: &Store, seeds: &[u64], conditions: &[&str], attempts: u32) {
     let source = forward_toml();
     let study = Study::parse(&source, "forward.toml").unwrap();
     store
@@ -43,14 +49,13 @@ async fn store_with_runs(tag: &str, seeds: &[u64], attempts: u32) -> (Store, Clo
             source_format: "toml",
             scale: "smoke".into(),
             seeds: seeds.to_vec(),
-            conditions: vec!["flat".into()],
+            conditions: conditions.iter().map(|c| c.to_string()).collect(),
             overrides: vec![],
             max_attempts: attempts,
             idempotency: None,
         })
         .await
         .unwrap();
-    (store, clock, dir)
 }
 
 async fn claim(store: &Store) -> Claim {
@@ -358,22 +363,7 @@ fn writes_cancelled_at_any_point_leave_no_transaction_open() {
 fn the_studies_page_gives_each_study_its_conditions_and_progress() {
     run(async {
         let (store, _clock, dir) = store_with_runs("studies-page", &[1, 2], 3).await;
-        let source = forward_toml();
-        let study = Study::parse(&source, "forward.toml").unwrap();
-        store
-            .create_study(NewStudy {
-                study,
-                source,
-                source_format: "toml",
-                scale: "smoke".into(),
-                seeds: vec![5],
-                conditions: vec!["flat-vb".into(), "slope-vb-pw".into()],
-                overrides: vec![],
-                max_attempts: 3,
-                idempotency: None,
-            })
-            .await
-            .unwrap();
+        add_study(&store, &[5], &["flat-vb", "slope-vb-pw"], 3).await;
         let c = claim(&store).await; // the first study's oldest run
         assert_eq!(store.run(c.run).await.unwrap().study, 1);
         let page = store.studies(None, 10).await.unwrap();
