@@ -87,6 +87,15 @@ fn task_log_claiming(dir: &Path, run: i64, attempt: i64) -> Option<(String, Stri
     })
 }
 
+/// Whether Slurm still lists a task of `job`.
+fn job_in_queue(job: &str) -> bool {
+    Command::new("squeue")
+        .args(["--noheader", "--jobs", job, "--format=%i"])
+        .output()
+        .map(|o| !String::from_utf8_lossy(&o.stdout).trim().is_empty())
+        .unwrap_or(false)
+}
+
 fn run_json(s: &Server, run: i64) -> serde_json::Value {
     get_json(&format!("{}/api/runs/{run}", s.url))
 }
@@ -149,6 +158,15 @@ fn a_slurm_job_array_runs_a_study_and_a_signalled_task_s_run_resumes_in_another(
     for r in runs(&s, study) {
         assert_eq!(r["status"], "succeeded", "{r}");
     }
+    // Its tasks exit once a claim finds nothing queued; until then they
+    // would take the next study's runs (as workers of the server may), and
+    // that study's logs would not be where the checks below look.
+    wait_until_or(
+        "the first job's tasks to exit",
+        long,
+        || !job_in_queue(&job),
+        || describe(study),
+    );
 
     // 2. Preemption: SIGTERM to the batch shell of the task holding run A.
     // It checkpoints and releases A; the other task, once its own run is
@@ -218,6 +236,12 @@ fn a_slurm_job_array_runs_a_study_and_a_signalled_task_s_run_resumes_in_another(
     for id in &ids {
         assert_curve_complete(&s, *id, updates);
     }
+    wait_until_or(
+        "the second job's tasks to exit",
+        long,
+        || !job_in_queue(&job),
+        || describe(study),
+    );
 
     // 3. The time limit: a one-minute task is signalled before its limit,
     // checkpoints and releases; a later job resumes the run.
