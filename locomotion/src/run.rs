@@ -145,7 +145,7 @@ impl RunSpec {
 
     /// The scale's engine (checked by `Scale::validate`).
     pub(crate) fn engine(&self) -> Result<sim::Engine> {
-        Ok(self.scale.engine.parse()?)
+        Ok(self.scale.engine)
     }
 
     /// The reference clips and discriminator settings of an AMP condition

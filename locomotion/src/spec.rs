@@ -57,6 +57,20 @@ macro_rules! settings {
     };
 }
 
+/// The architecture a scale trains every condition with (`policy_override`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyOverride {
+    /// Each condition's own (`""` in a study file).
+    #[default]
+    #[serde(rename = "")]
+    Keep,
+    /// The MLP.
+    Mlp,
+    /// The LSTM.
+    Lstm,
+}
+
 /// Which command distribution a condition trains on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -186,9 +200,8 @@ settings! {
         /// Built-in robot: g1_29dof, g1_12dof, g1_sagittal.
         robot: String = "g1_29dof".into(),
         /// Which engine steps the robot: "auto" (the planar engine for the
-        /// sagittal robot, rapier for the others), "rapier" or "planar"
-        /// (`sim::Engine`).
-        engine: String = "auto".into(),
+        /// sagittal robot, rapier for the others), "rapier" or "planar".
+        engine: sim::Engine = sim::Engine::Auto,
         /// Parallel environments (1024).
         envs: usize = 1024,
         /// PPO updates (15,000).
@@ -220,7 +233,7 @@ settings! {
         mirror_loss_coef: f64 = 0.0,
         /// Train every condition with this architecture instead of its own
         /// ("" keeps the condition's).
-        policy_override: String = String::new(),
+        policy_override: PolicyOverride = PolicyOverride::Keep,
         /// MLP hidden sizes ([512, 256, 128]).
         mlp_hidden: Vec<usize> = vec![512, 256, 128],
         /// LSTM size (256).
@@ -405,9 +418,8 @@ impl Scale {
             sim::SimError::Invalid { problem, .. } => bad("engine", problem),
             other => bad("engine", other.to_string()),
         };
-        let engine: sim::Engine = self.engine.parse().map_err(engine_err)?;
         sim::Model::resolve(&robot)
-            .and_then(|model| engine.check(&model))
+            .and_then(|model| self.engine.check(&model))
             .map_err(engine_err)?;
         // Every size: (key, value, whether 0 is allowed: 0 switches an
         // evaluation protocol off). Each is at least 1 where 0 is not
@@ -524,15 +536,6 @@ impl Scale {
         if !(self.eval_episode_seconds > 0.0 && self.eval_episode_seconds.is_finite()) {
             return Err(bad("eval_episode_seconds", "must be positive".into()));
         }
-        if !matches!(self.policy_override.as_str(), "" | "mlp" | "lstm") {
-            return Err(bad(
-                "policy_override",
-                format!(
-                    "must be \"\", \"mlp\" or \"lstm\", got {:?}",
-                    self.policy_override
-                ),
-            ));
-        }
         if self.mlp_hidden.contains(&0) || self.lstm_head.contains(&0) {
             return Err(bad("mlp_hidden", "layer sizes must be positive".into()));
         }
@@ -547,10 +550,10 @@ impl Scale {
 
     /// The network a condition trains at this scale.
     pub fn arch(&self, policy: PolicyKind) -> rl::Arch {
-        let kind = match self.policy_override.as_str() {
-            "mlp" => PolicyKind::Mlp,
-            "lstm" => PolicyKind::Lstm,
-            _ => policy,
+        let kind = match self.policy_override {
+            PolicyOverride::Mlp => PolicyKind::Mlp,
+            PolicyOverride::Lstm => PolicyKind::Lstm,
+            PolicyOverride::Keep => policy,
         };
         match kind {
             PolicyKind::Mlp => rl::Arch::Mlp {

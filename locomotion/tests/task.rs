@@ -297,6 +297,31 @@ fn the_settle_fraction_shrinks_the_kl_target_over_the_last_updates() {
     assert!(e.contains("settle_fraction") && e.contains("[0, 1)"), "{e}");
 }
 
+/// The engine and the architecture override are enums that read and
+/// write the strings study files and stored run files hold.
+#[test]
+fn engine_and_policy_override_keep_their_study_file_spelling() {
+    let s = Scale::default();
+    let json = serde_json::to_value(&s).unwrap();
+    assert_eq!(
+        (&json["engine"], &json["policy_override"]),
+        (&serde_json::json!("auto"), &serde_json::json!(""))
+    );
+    let back: Scale = serde_json::from_value(json).unwrap();
+    assert_eq!(back, s);
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    apply_overrides(
+        &mut c,
+        &mut s,
+        &["policy_override=\"lstm\"".into(), "engine=rapier".into()],
+    )
+    .unwrap();
+    assert_eq!(s.policy_override, locomotion::spec::PolicyOverride::Lstm);
+    assert_eq!(s.engine, Engine::Rapier);
+    let e = override_err(&mut c, &mut s, "policy_override=gru");
+    assert!(e.contains("policy_override") && e.contains("`gru`"), "{e}");
+}
+
 #[test]
 fn the_scale_picks_the_engine_and_rejects_one_the_robot_cannot_use() {
     let (mut c, mut s) = (Condition::default(), Scale::default());

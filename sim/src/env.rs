@@ -50,8 +50,10 @@ pub struct SimConfig {
     pub engine: Engine,
 }
 
-/// The physics engine of an environment.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// The physics engine of an environment (in a study file: `"auto"`,
+/// `"rapier"` or `"planar"`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Engine {
     /// The planar engine for a robot it can simulate (root in the sagittal
     /// plane, every joint about y, no self-collisions), rapier otherwise.
