@@ -250,46 +250,64 @@ pub fn post_json(
     Ok(text)
 }
 
-/// Polls the study until every run has ended, drawing a progress bar.
-/// Shows the study's progress until every run has ended. `check` runs once
-/// a second and ends the wait with its error (for `up`: every worker gone).
+/// Shows the study's progress until every run has ended: on a terminal an
+/// `indicatif` bar (runs ended, elapsed time, ETA), elsewhere (a log file,
+/// a pipe) one plain line per change. `check` runs once a second and ends
+/// the wait with its error (for `up`: every worker gone).
 fn wait(
     server: &str,
     study: i64,
     quiet: bool,
     check: &mut dyn FnMut() -> Result<()>,
 ) -> Result<StudyInfo> {
-    let tty = std::io::stderr().is_terminal();
+    let style = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        indicatif::ProgressStyle::with_template(
+            "[{bar:30}] {pos}/{len} runs ended ({msg}), {elapsed} elapsed, ETA {eta}",
+        )
+        .map(|s| s.progress_chars("#>."))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    });
+    // Made at the first poll, so that its first frame has the study's size.
+    let mut bar: Option<indicatif::ProgressBar> = None;
     let mut last = String::new();
     loop {
         check()?;
         let info: StudyInfo =
             serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
         let p = &info.progress;
-        let total = p.total().max(1);
-        let width = 30usize;
-        let filled = (p.ended() as usize * width) / total as usize;
-        let line = format!(
-            "[{}{}] {}/{} runs ended ({} running, {} queued, {} failed)",
-            "#".repeat(filled),
-            ".".repeat(width - filled),
-            p.ended(),
-            p.total(),
-            p.running,
-            p.queued,
-            p.failed
+        let counts = format!(
+            "{} running, {} queued, {} failed",
+            p.running, p.queued, p.failed
         );
-        if !quiet && line != last {
-            if tty {
-                eprint!("\r{line}");
-            } else {
+        if let Some(style) = &style {
+            let bar = bar.get_or_insert_with(|| {
+                indicatif::ProgressBar::new(p.total() as u64)
+                    .with_style(style.clone())
+                    .with_position(p.ended() as u64)
+                    .with_message(counts.clone())
+            });
+            // The counts first: each setter may redraw the bar.
+            bar.set_message(counts);
+            bar.set_length(p.total() as u64);
+            bar.set_position(p.ended() as u64);
+        } else if !quiet {
+            let width = 30usize;
+            let filled = (p.ended() as usize * width) / p.total().max(1) as usize;
+            let line = format!(
+                "[{}{}] {}/{} runs ended ({counts})",
+                "#".repeat(filled),
+                ".".repeat(width - filled),
+                p.ended(),
+                p.total(),
+            );
+            if line != last {
                 eprintln!("{line}");
+                last = line;
             }
-            last = line;
         }
         if p.total() > 0 && p.ended() == p.total() {
-            if !quiet && tty {
-                eprintln!();
+            if let Some(bar) = bar {
+                bar.finish();
             }
             return Ok(info);
         }
