@@ -656,6 +656,86 @@ pub fn check_text(s: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// What a study's results are read through: per condition its tilt, its
+/// place in the 2 × 2 design and its AMP reward, the full method, and the
+/// tilt-isolating pairs. Study-domain facts, derived from the conditions.
+impl Study {
+    /// θ_init per condition [deg], 0 without the tilted-gravity field.
+    pub fn tilts(&self) -> BTreeMap<String, f64> {
+        self.conditions
+            .iter()
+            .map(|(id, c)| (id.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
+            .collect()
+    }
+
+    /// Per condition its 2 × 2 factors (Sec. IV-C): any part of the
+    /// PDW-inspired curriculum (tilt, band, positive-work penalty or the
+    /// command curriculum), and AMP.
+    pub fn factors(&self) -> BTreeMap<String, (bool, bool)> {
+        self.conditions
+            .iter()
+            .map(|(id, c)| {
+                let curriculum =
+                    c.tilt || c.velocity_band || c.positive_work || c.command_curriculum;
+                (id.clone(), (curriculum, c.amp))
+            })
+            .collect()
+    }
+
+    /// The full method: tilt, band and positive-work penalty together, other
+    /// than the baseline (the first condition).
+    pub fn full_method(&self) -> Option<&str> {
+        self.conditions
+            .iter()
+            .skip(1)
+            .find(|(_, c)| c.tilt && c.velocity_band && c.positive_work)
+            .map(|(id, _)| id.as_str())
+    }
+
+    /// The tilt-isolating pairs (flat, tilted) of Sec. V-C: those the study
+    /// file names, or else each tilted condition with the one that is the
+    /// same in everything but the tilted-gravity field.
+    pub fn tilt_isolating_pairs(&self) -> Vec<(String, String)> {
+        if !self.tilt_pairs.is_empty() {
+            return self.tilt_pairs.clone();
+        }
+        let conditions = &self.conditions;
+        conditions
+            .iter()
+            .filter(|(_, c)| c.tilt)
+            .filter_map(|(tid, t)| {
+                let flat = Condition {
+                    tilt: false,
+                    label: String::new(),
+                    ..t.clone()
+                };
+                conditions
+                    .iter()
+                    .find(|(_, c)| {
+                        !c.tilt
+                            && Condition {
+                                label: String::new(),
+                                // θ values are inert without the tilt.
+                                theta_init_deg: t.theta_init_deg,
+                                theta_back_deg: t.theta_back_deg,
+                                ..c.clone()
+                            } == flat
+                    })
+                    .map(|(fid, _)| (fid.clone(), tid.clone()))
+            })
+            .collect()
+    }
+
+    /// How each AMP condition scales r^AMP.
+    pub fn amp_rewards(&self) -> BTreeMap<String, AmpReward> {
+        self.conditions
+            .iter()
+            .filter(|(_, c)| c.amp)
+            .map(|(id, c)| (id.clone(), c.amp_reward))
+            .collect()
+    }
+}
+
 impl Study {
     /// Parses study source text; `origin` (usually the file name) prefixes every error.
     pub fn parse(source: &str, origin: &str) -> Result<Study, LocoError> {

@@ -652,3 +652,38 @@ fn the_joint_mirror_maps_each_joint_range_onto_its_twin() {
         assert!(flipped > 0);
     }
 }
+
+/// What a study's results read from its conditions: the tilts, the 2 × 2
+/// factors, the full method, the tilt-isolating pairs (named or derived)
+/// and the AMP rewards.
+#[test]
+fn a_study_names_its_tilts_factors_full_method_and_tilt_pairs() {
+    let fwd = Study::load(&experiments().join("forward.toml")).unwrap();
+    let tilts = fwd.tilts();
+    assert_eq!((tilts["flat"], tilts["slope-vb-pw"]), (0.0, 5.0));
+    assert_eq!(fwd.full_method(), Some("slope-vb-pw"));
+    let named = fwd.tilt_isolating_pairs();
+    assert_eq!(named, fwd.tilt_pairs);
+    // Without the file's list, the pairs are derived: each tilted
+    // condition with the one that differs from it in the tilt alone
+    // (Slope + PW has no flat twin).
+    let derived = Study {
+        tilt_pairs: vec![],
+        ..fwd.clone()
+    }
+    .tilt_isolating_pairs();
+    assert_eq!(derived, named);
+    assert!(fwd.amp_rewards().is_empty());
+    let omni = Study::load(&experiments().join("omni.toml")).unwrap();
+    let f = omni.factors();
+    assert_eq!(
+        (f["baseline"], f["ours"], f["baseline-amp"], f["ours-amp"]),
+        ((false, false), (true, false), (false, true), (true, true))
+    );
+    assert_eq!(
+        omni.amp_rewards().keys().collect::<Vec<_>>(),
+        ["baseline-amp", "ours-amp"]
+    );
+    // Ours is the full method there too (tilt, band and positive-work penalty).
+    assert_eq!(omni.full_method(), Some("ours"));
+}

@@ -834,65 +834,10 @@ impl StudyRecords {
             (store.study_episodes(id).await?, Vec::new())
         };
         let definition = store.study_definition(id).await?;
-        let conditions = &definition.conditions;
-        // θ_init [deg], 0 without the tilted-gravity field.
-        let tilts = conditions
-            .iter()
-            .map(|(cid, c)| (cid.clone(), if c.tilt { c.theta_init_deg } else { 0.0 }))
-            .collect();
-        // The 2 × 2 factors: any part of the PDW-inspired curriculum, and AMP.
-        let factors = conditions
-            .iter()
-            .map(|(cid, c)| {
-                let curriculum =
-                    c.tilt || c.velocity_band || c.positive_work || c.command_curriculum;
-                (cid.clone(), (curriculum, c.amp))
-            })
-            .collect();
-        // The full method: tilt, band and positive-work penalty together,
-        // other than the baseline (the first condition).
-        let full = conditions
-            .iter()
-            .skip(1)
-            .find(|(_, c)| c.tilt && c.velocity_band && c.positive_work)
-            .map(|(cid, _)| cid.clone());
-        // The tilt-isolating pairs (Sec. V-C): those the study file names, or
-        // else each tilted condition with the one that is the same in
-        // everything but the tilted-gravity field.
-        let derived: Vec<(String, String)> = conditions
-            .iter()
-            .filter(|(_, c)| c.tilt)
-            .filter_map(|(tid, t)| {
-                let flat = locomotion::Condition {
-                    tilt: false,
-                    label: String::new(),
-                    ..t.clone()
-                };
-                conditions
-                    .iter()
-                    .find(|(_, c)| {
-                        !c.tilt
-                            && locomotion::Condition {
-                                label: String::new(),
-                                // θ values are inert without the tilt.
-                                theta_init_deg: t.theta_init_deg,
-                                theta_back_deg: t.theta_back_deg,
-                                ..c.clone()
-                            } == flat
-                    })
-                    .map(|(fid, _)| (fid.clone(), tid.clone()))
-            })
-            .collect();
-        let tilt_pairs = if definition.tilt_pairs.is_empty() {
-            derived
-        } else {
-            definition.tilt_pairs.clone()
-        };
-        let amp_rewards = conditions
-            .iter()
-            .filter(|(_, c)| c.amp)
-            .map(|(cid, c)| (cid.clone(), c.amp_reward))
-            .collect();
+        let (tilts, factors) = (definition.tilts(), definition.factors());
+        let full = definition.full_method().map(str::to_string);
+        let (tilt_pairs, amp_rewards) =
+            (definition.tilt_isolating_pairs(), definition.amp_rewards());
         Ok(StudyRecords {
             episodes,
             curves,
