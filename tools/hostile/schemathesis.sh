@@ -24,9 +24,13 @@ for _ in $(seq 50); do
     curl -sf "http://127.0.0.1:$port/api/health" > /dev/null && break
     sleep 0.2
 done
-"$bin" submit "$(dirname "$0")/../../experiments/forward.toml" --scale smoke --conditions flat \
+repo=$(cd "$(dirname "$0")/../.." && pwd)
+bin=$(cd "$(dirname "$bin")" && pwd)/$(basename "$bin")
+"$bin" submit "$repo/experiments/forward.toml" --scale smoke --conditions flat \
     --seeds 1 --server "http://127.0.0.1:$port" --data "$dir/data" > /dev/null
 status=0
+# schemathesis keeps a cache in its working directory: the scratch one.
+cd "$dir"
 for who in submit worker; do
     echo "== with the $who token"
     schemathesis run "http://127.0.0.1:$port/api/openapi.json" \
