@@ -32,6 +32,12 @@ use crate::{Client, Result, WorkerConfig, WorkerError, io, report_failure, work}
 /// as an in-process attempt's error would end it.
 pub const WORKER_ERROR_EXIT: i32 = 3;
 
+/// A file's content that is not what it should be, as an I/O error of it
+/// (a JSON problem with a local file is not the server's).
+fn invalid(problem: String) -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::InvalidData, problem)
+}
+
 /// Lines of the attempt's stderr kept for the failure reason.
 const TAIL_LINES: usize = 12;
 
@@ -56,10 +62,8 @@ impl AttemptFile {
     /// Reads the file a worker wrote.
     pub fn read(path: &Path) -> Result<AttemptFile> {
         let text = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
-        serde_json::from_str(&text).map_err(|e| WorkerError::Http {
-            what: path.display().to_string(),
-            problem: format!("not an attempt file: {e}"),
-        })
+        serde_json::from_str(&text)
+            .map_err(|e| io(path, invalid(format!("not an attempt file: {e}"))))
     }
 }
 
@@ -95,10 +99,7 @@ pub(crate) fn supervise(
         memory_limit_mb: command.memory_limit_mb,
         claim: claim.clone(),
     };
-    let text = serde_json::to_string(&attempt).map_err(|e| WorkerError::Http {
-        what: "the attempt file".into(),
-        problem: e.to_string(),
-    })?;
+    let text = serde_json::to_string(&attempt).map_err(|e| io(&file, invalid(e.to_string())))?;
     std::fs::write(&file, text).map_err(|e| io(&file, e))?;
     let mut child = Command::new(&command.program)
         .args(&command.args)
