@@ -14,7 +14,6 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use locomotion::Study;
-#[allow(unused_imports)] // some are named only in the OpenAPI annotations
 use protocol::{
     ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, EpisodeRow, FailRequest,
     HeartbeatReply, Lease, RunInfo, RunStatus, StudyInfo, SubmitStudy, Submitted, TraversalBatch,
