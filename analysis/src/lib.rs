@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod bootstrap;
+pub mod contrast;
 pub mod describe;
 pub mod emergence;
 pub mod error;

@@ -17,6 +17,7 @@ pub mod amp;
 pub mod command;
 pub mod curriculum;
 pub mod deploy;
+pub mod episode;
 pub mod error;
 pub mod hardware;
 pub mod metrics;
@@ -27,6 +28,7 @@ pub mod stride;
 pub mod symmetry;
 pub mod task;
 
+pub use episode::EpisodeSummary;
 pub use error::{LocoError, Result};
 pub use spec::{Condition, Scale, Study};
-pub use task::{EpisodeSummary, LocomotionEnv, TaskOptions};
+pub use task::{LocomotionEnv, TaskOptions};

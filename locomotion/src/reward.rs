@@ -36,8 +36,9 @@ pub enum Group {
     Pdw,
 }
 
-/// One reward term: name (as logged), group, weight w_i.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+/// One reward term of r^base (mjlab style): its name as logged, group,
+/// weight w_i and f_i. Adding a term is one row here and one function below.
+#[derive(Clone, Copy, Debug)]
 pub struct Term {
     /// Name in the training log.
     pub name: &'static str,
@@ -45,6 +46,8 @@ pub struct Term {
     pub group: Group,
     /// Raw weight w_i (before Δt).
     pub weight: f64,
+    /// f_i(s_t, a_t), unweighted.
+    pub f: fn(&StepState) -> f64,
 }
 
 /// The 14 baseline terms of tab:impl_basereward, in the table's order.
@@ -53,79 +56,91 @@ pub const BASE_TERMS: [Term; 14] = [
         name: "lin_vel_tracking",
         group: Group::Tracking,
         weight: 1.0,
+        f: lin_vel_tracking,
     },
     Term {
         name: "ang_vel_tracking",
         group: Group::Tracking,
         weight: 1.0,
+        f: ang_vel_tracking,
     },
     Term {
         name: "alive",
         group: Group::Stability,
         weight: 0.15,
+        f: alive,
     },
     Term {
         name: "base_ang_vel_xy",
         group: Group::Stability,
         weight: -0.05,
+        f: base_ang_vel_xy,
     },
     Term {
         name: "base_orientation",
         group: Group::Stability,
         weight: -1.0,
+        f: base_orientation,
     },
     Term {
         name: "joint_vel",
         group: Group::JointMotion,
         weight: -1e-3,
+        f: joint_vel,
     },
     Term {
         name: "joint_acc",
         group: Group::JointMotion,
         weight: -2.5e-7,
+        f: joint_acc,
     },
     Term {
         name: "action_rate",
         group: Group::Smoothness,
         weight: -0.05,
+        f: action_rate,
     },
     Term {
         name: "joint_limits",
         group: Group::JointMotion,
         weight: -5.0,
+        f: joint_limits,
     },
     Term {
         name: "energy",
         group: Group::Effort,
         weight: -2e-5,
+        f: energy,
     },
     Term {
         name: "arm_posture",
         group: Group::Posture,
         weight: -0.1,
+        f: arm_posture,
     },
     Term {
         name: "waist_posture",
         group: Group::Posture,
         weight: -1.0,
+        f: waist_posture,
     },
     Term {
         name: "hip_posture",
         group: Group::Posture,
         weight: -1.0,
+        f: hip_posture,
     },
     Term {
         name: "undesired_contacts",
         group: Group::Contacts,
         weight: -1.0,
+        f: undesired_contacts,
     },
 ];
 
-/// Names of the PDW terms as logged (their weights come from the condition).
-pub const PDW_TERMS: [&str; 3] = ["positive_work", "velocity_band", "bilateral_flight"];
-
-/// Number of logged terms: 14 baseline + 3 PDW.
-pub const NUM_TERMS: usize = 17;
+/// Position of term 1 (linear-velocity tracking) in [`BASE_TERMS`]: its
+/// kernel's episode mean is the walking criterion's tracking measure.
+pub const LIN_VEL_TRACKING: usize = 0;
 
 /// Joint groups of the posture terms (tab:impl_basereward note).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -234,51 +249,148 @@ fn sq(x: f64) -> f64 {
 
 /// f_i of the 14 baseline terms (unweighted, before Δt), in table order.
 pub fn base_terms(s: &StepState) -> [f64; 14] {
-    let kappa = stand_still_boost(s.cmd);
-    let s2 = sq(TRACKING_SIGMA);
-    let lin_err = sq(s.cmd[0] - s.lin_vel_yaw[0]) + sq(s.cmd[1] - s.lin_vel_yaw[1]);
-    let n = s.q.len();
-    let mut f = [0.0; 14];
-    f[0] = (-lin_err / s2).exp();
-    f[1] = (-sq(s.cmd[2] - s.yaw_rate) / s2).exp();
-    f[2] = if s.terminated { 0.0 } else { 1.0 };
-    f[3] = sq(s.ang_vel_body[0]) + sq(s.ang_vel_body[1]);
-    f[4] = sq(s.gravity_body[0]) + sq(s.gravity_body[1]);
-    let (mut posture_arm, mut posture_waist, mut posture_hip) = (0.0, 0.0, 0.0);
-    for j in 0..n {
-        let (q, qd) = (s.q[j] as f64, s.qd[j] as f64);
-        f[5] += sq(qd);
-        f[6] += sq((qd - s.qd_prev[j] as f64) / s.dt);
-        f[7] += sq(s.action[j] as f64 - s.action_prev[j] as f64);
-        let (lo, hi) = (s.limits[j].0 as f64, s.limits[j].1 as f64);
-        f[8] += (lo - q).max(0.0) + (q - hi).max(0.0);
-        f[9] += (s.tau[j] as f64).abs() * qd.abs();
-        let dev = (q - s.q_default[j] as f64).abs();
-        match s.groups[j] {
-            JointGroup::Arm => posture_arm += dev,
-            JointGroup::Waist => posture_waist += dev,
-            JointGroup::HipRollYaw => posture_hip += dev,
-            JointGroup::Other => {}
+    BASE_TERMS.map(|t| (t.f)(s))
+}
+
+// The f_i of tab:impl_basereward, one per row. Sums run over the joints in
+// the model's order (the order fixes the floating-point result).
+
+/// Σ over the joints of `per_joint(j)`.
+fn joint_sum(s: &StepState, per_joint: impl Fn(usize) -> f64) -> f64 {
+    let mut acc = 0.0;
+    for j in 0..s.q.len() {
+        acc += per_joint(j);
+    }
+    acc
+}
+
+/// Σ |q_j − q̄_j| over the joints of one posture group (terms 11–13).
+fn posture(s: &StepState, group: JointGroup) -> f64 {
+    let mut acc = 0.0;
+    for j in 0..s.q.len() {
+        if s.groups[j] == group {
+            acc += (s.q[j] as f64 - s.q_default[j] as f64).abs();
         }
     }
-    f[7] *= kappa;
-    f[10] = kappa * posture_arm;
-    f[11] = kappa * posture_waist;
-    f[12] = kappa * posture_hip;
-    f[13] = s
-        .body_force
+    acc
+}
+
+/// 1: exp(−‖c_v − v_xy‖² / σ²).
+fn lin_vel_tracking(s: &StepState) -> f64 {
+    let lin_err = sq(s.cmd[0] - s.lin_vel_yaw[0]) + sq(s.cmd[1] - s.lin_vel_yaw[1]);
+    (-lin_err / sq(TRACKING_SIGMA)).exp()
+}
+
+/// 2: exp(−(ω* − ω_z)² / σ²).
+fn ang_vel_tracking(s: &StepState) -> f64 {
+    (-sq(s.cmd[2] - s.yaw_rate) / sq(TRACKING_SIGMA)).exp()
+}
+
+/// 3: 1 unless the step is terminal.
+fn alive(s: &StepState) -> f64 {
+    if s.terminated { 0.0 } else { 1.0 }
+}
+
+/// 4: ω_x² + ω_y².
+fn base_ang_vel_xy(s: &StepState) -> f64 {
+    sq(s.ang_vel_body[0]) + sq(s.ang_vel_body[1])
+}
+
+/// 5: g_x² + g_y² of the projected gravity.
+fn base_orientation(s: &StepState) -> f64 {
+    sq(s.gravity_body[0]) + sq(s.gravity_body[1])
+}
+
+/// 6: Σ q̇_j².
+fn joint_vel(s: &StepState) -> f64 {
+    joint_sum(s, |j| sq(s.qd[j] as f64))
+}
+
+/// 7: Σ q̈_j², q̈ by finite difference over Δt.
+fn joint_acc(s: &StepState) -> f64 {
+    joint_sum(s, |j| sq((s.qd[j] as f64 - s.qd_prev[j] as f64) / s.dt))
+}
+
+/// 8: κ(c) Σ (a_j − a_j,prev)².
+fn action_rate(s: &StepState) -> f64 {
+    let rate = joint_sum(s, |j| sq(s.action[j] as f64 - s.action_prev[j] as f64));
+    rate * stand_still_boost(s.cmd)
+}
+
+/// 9: Σ how far each joint is past its limits.
+fn joint_limits(s: &StepState) -> f64 {
+    joint_sum(s, |j| {
+        let (q, (lo, hi)) = (s.q[j] as f64, s.limits[j]);
+        (lo as f64 - q).max(0.0) + (q - hi as f64).max(0.0)
+    })
+}
+
+/// 10: Σ |τ_j| |q̇_j|.
+fn energy(s: &StepState) -> f64 {
+    joint_sum(s, |j| (s.tau[j] as f64).abs() * (s.qd[j] as f64).abs())
+}
+
+/// 11: κ(c) Σ_arm |q − q̄|.
+fn arm_posture(s: &StepState) -> f64 {
+    stand_still_boost(s.cmd) * posture(s, JointGroup::Arm)
+}
+
+/// 12: κ(c) Σ_waist |q − q̄|.
+fn waist_posture(s: &StepState) -> f64 {
+    stand_still_boost(s.cmd) * posture(s, JointGroup::Waist)
+}
+
+/// 13: κ(c) Σ_hip roll, yaw |q − q̄|.
+fn hip_posture(s: &StepState) -> f64 {
+    stand_still_boost(s.cmd) * posture(s, JointGroup::HipRollYaw)
+}
+
+/// 14: bodies other than the exempt ones pressed by more than 1 N.
+fn undesired_contacts(s: &StepState) -> f64 {
+    s.body_force
         .iter()
         .zip(s.contact_exempt)
         .filter(|(force, exempt)| !**exempt && **force > CONTACT_FORCE)
-        .count() as f64;
-    f
+        .count() as f64
 }
+
+/// One PDW-inspired term of Sec. III-C: its name as logged and its value,
+/// already weighted by the condition's w and × σ(k) (zero when it is off).
+#[derive(Clone, Copy, Debug)]
+pub struct PdwTerm {
+    /// Name in the training log.
+    pub name: &'static str,
+    /// The term's reward before Δt.
+    pub f: fn(&StepState, &PdwSettings) -> f64,
+}
+
+/// The PDW terms in the order they are logged, after the baseline terms.
+pub const PDW_TERMS: [PdwTerm; 3] = [
+    PdwTerm {
+        name: "positive_work",
+        f: positive_work,
+    },
+    PdwTerm {
+        name: "velocity_band",
+        f: velocity_band,
+    },
+    PdwTerm {
+        name: "bilateral_flight",
+        f: bilateral_flight,
+    },
+];
+
+/// Number of logged terms: 14 baseline + 3 PDW.
+pub const NUM_TERMS: usize = BASE_TERMS.len() + PDW_TERMS.len();
 
 /// The PDW terms' values r^PW, r^VB, r^air (weighted and × σ, before Δt).
 pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
-    let speed = s.cmd[0].hypot(s.cmd[1]);
-    // Sec. III-C, r^PW = −w_PW σ Σ_j [τ_j q̇_j]₊.
-    let pw = if p.pw_weight > 0.0 {
+    PDW_TERMS.map(|t| (t.f)(s, p))
+}
+
+/// r^PW = −w_PW σ Σ_j [τ_j q̇_j]₊ (Sec. III-C).
+fn positive_work(s: &StepState, p: &PdwSettings) -> f64 {
+    if p.pw_weight > 0.0 {
         let pos: f64 = s
             .tau
             .iter()
@@ -288,9 +400,13 @@ pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
         -p.pw_weight * p.sigma * pos
     } else {
         0.0
-    };
-    // r^VB = w_VB σ 1[v_min ≤ v · ĉ ≤ cap], stationary commands excluded.
-    let vb = if p.vb_weight > 0.0 && speed >= DEAD_ZONE_V {
+    }
+}
+
+/// r^VB = w_VB σ 1[v_min ≤ v · ĉ ≤ cap], stationary commands excluded.
+fn velocity_band(s: &StepState, p: &PdwSettings) -> f64 {
+    let speed = s.cmd[0].hypot(s.cmd[1]);
+    if p.vb_weight > 0.0 && speed >= DEAD_ZONE_V {
         let along = (s.lin_vel_yaw[0] * s.cmd[0] + s.lin_vel_yaw[1] * s.cmd[1]) / speed;
         let cap = if p.vb_cap_relative {
             p.vb_cap * speed
@@ -304,15 +420,17 @@ pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
         }
     } else {
         0.0
-    };
-    // r^air = −w_air σ 1[χ_L = 0 ∧ χ_R = 0] 1[s* < v_thr].
-    let air =
-        if p.air_weight > 0.0 && !s.feet_contact[0] && !s.feet_contact[1] && speed < p.air_v_thr {
-            -p.air_weight * p.sigma
-        } else {
-            0.0
-        };
-    [pw, vb, air]
+    }
+}
+
+/// r^air = −w_air σ 1[χ_L = 0 ∧ χ_R = 0] 1[s* < v_thr].
+fn bilateral_flight(s: &StepState, p: &PdwSettings) -> f64 {
+    let speed = s.cmd[0].hypot(s.cmd[1]);
+    if p.air_weight > 0.0 && !s.feet_contact[0] && !s.feet_contact[1] && speed < p.air_v_thr {
+        -p.air_weight * p.sigma
+    } else {
+        0.0
+    }
 }
 
 /// One step's reward r_t = Δt Σ w_i f_i, and each term's contribution to it
@@ -325,11 +443,12 @@ pub fn reward(s: &StepState, p: &PdwSettings) -> (f64, [f64; NUM_TERMS]) {
 /// f_i) and `pdw` from [`pdw_terms`] (already weighted).
 pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3]) -> (f64, [f64; NUM_TERMS]) {
     let mut parts = [0.0; NUM_TERMS];
-    for (i, t) in BASE_TERMS.iter().enumerate() {
-        parts[i] = dt * t.weight * base[i];
+    let (base_parts, pdw_parts) = parts.split_at_mut(BASE_TERMS.len());
+    for ((part, t), f) in base_parts.iter_mut().zip(&BASE_TERMS).zip(base) {
+        *part = dt * t.weight * f;
     }
-    for (i, v) in pdw.iter().enumerate() {
-        parts[14 + i] = dt * v;
+    for (part, v) in pdw_parts.iter_mut().zip(pdw) {
+        *part = dt * v;
     }
     (parts.iter().sum(), parts)
 }
@@ -337,9 +456,12 @@ pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3]) -> (f64, [f64; NUM_TER
 /// Names of all logged terms in [`reward`]'s order.
 pub fn term_names() -> [&'static str; NUM_TERMS] {
     let mut out = [""; NUM_TERMS];
-    for (i, t) in BASE_TERMS.iter().enumerate() {
-        out[i] = t.name;
+    let names = BASE_TERMS.iter().map(|t| t.name);
+    for (slot, name) in out
+        .iter_mut()
+        .zip(names.chain(PDW_TERMS.iter().map(|t| t.name)))
+    {
+        *slot = name;
     }
-    out[14..].copy_from_slice(&PDW_TERMS);
     out
 }

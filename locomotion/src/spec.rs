@@ -587,11 +587,54 @@ pub struct Study {
     pub tilt_pairs: Vec<(String, String)>,
 }
 
+/// Scale sets shared by study files (`experiments/scales/`), by the name a
+/// study gives in `scales = "…"`. Embedded, so that a study's text resolves
+/// the same everywhere it is parsed (the CLI, the server, a worker) without
+/// reading files a client names.
+pub const SHARED_SCALES: &[(&str, &str)] = &[
+    (
+        "sagittal",
+        include_str!("../../experiments/scales/sagittal.toml"),
+    ),
+    (
+        "g1_12dof",
+        include_str!("../../experiments/scales/g1_12dof.toml"),
+    ),
+];
+
+/// The `[scale.*]` tables of the shared set `name`.
+fn shared_scale_tables(name: &str, origin: &str) -> Result<toml::Table, LocoError> {
+    let Some((_, text)) = SHARED_SCALES.iter().find(|(n, _)| *n == name) else {
+        let known: Vec<&str> = SHARED_SCALES.iter().map(|(n, _)| *n).collect();
+        return Err(spec_err(
+            origin,
+            "scales",
+            format!("no shared scale set `{name}` (known: {})", known.join(", ")),
+        ));
+    };
+    let at = format!("experiments/scales/{name}.toml");
+    let mut doc: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| spec_err(&at, "", format!("not valid TOML: {e}")))?;
+    if let Some(k) = doc.keys().find(|k| *k != "scale") {
+        return Err(spec_err(
+            &at,
+            k,
+            "unknown key (a scale set holds only [scale.*])",
+        ));
+    }
+    match doc.remove("scale") {
+        Some(toml::Value::Table(t)) => Ok(t),
+        _ => Err(spec_err(&at, "scale", "is missing or not a table")),
+    }
+}
+
 /// The top-level keys of a study file.
 const STUDY_KEYS: &[&str] = &[
     "name",
     "title",
     "seeds",
+    "scales",
     "defaults",
     "condition",
     "scale",
@@ -818,25 +861,34 @@ impl Study {
                 "must define at least one condition",
             ));
         }
-        let mut scales = BTreeMap::new();
-        let scale_tables = match doc.get("scale") {
-            Some(v) => sub_table(v, origin, "scale")?,
+        // A shared set's scales first, then the study's own tables on top,
+        // key by key.
+        let shared = match doc.get("scales") {
+            Some(toml::Value::String(name)) => shared_scale_tables(name, origin)?,
+            Some(_) => return Err(spec_err(origin, "scales", "must be a string")),
+            None => toml::Table::new(),
+        };
+        let own = match doc.get("scale") {
+            Some(v) => sub_table(v, origin, "scale")?.clone(),
+            None if !shared.is_empty() => toml::Table::new(),
             None => {
                 return Err(spec_err(
                     origin,
                     "scale",
-                    "is missing: name at least one scale",
+                    "is missing: name at least one scale, or a shared set with `scales`",
                 ));
             }
         };
-        for (id, v) in scale_tables {
+        let mut scales = BTreeMap::new();
+        for (id, v) in shared.iter().chain(&own) {
             check_id(id).map_err(|p| spec_err(origin, &format!("scale.{id}"), p))?;
             let at = format!("{origin}: scale.{id}");
             let t = sub_table(v, origin, &format!("scale.{id}"))?;
-            let mut s = Scale::default();
+            let s: &mut Scale = scales.entry(id.clone()).or_default();
             apply_table(t, &at, Scale::KEYS, |k, v| s.set(k, v))?;
-            s.validate(&at)?;
-            scales.insert(id.clone(), s);
+        }
+        for (id, s) in &scales {
+            s.validate(&format!("{origin}: scale.{id}"))?;
         }
         let tilt_pairs: Vec<(String, String)> = match doc.get("tilt_pairs") {
             Some(v) => Vec::<(String, String)>::deserialize(v.clone()).map_err(|e| {

@@ -3,7 +3,7 @@
 //!
 //! Not in the paper: its policies walk symmetrically (gait symmetry
 //! 0.93–0.98, Sec. V-A) without it. A planar G1 trained with plain PPO
-//! learns a lopsided skip instead (`experiments/forward.toml` gives the
+//! learns a lopsided skip instead (`experiments/scales/sagittal.toml` gives the
 //! measurements), and rsl_rl ships exactly this mechanism for it: the mirror
 //! of every state and action enters the update.
 //!

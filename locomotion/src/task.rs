@@ -20,11 +20,13 @@ use sim::{Batch, Engine, Randomization, Robot, SimConfig, tilted_gravity};
 use crate::amp::{Clip, MotionPrior};
 use crate::command::{Command, CommandContext, sample};
 use crate::curriculum::{Schedule, sagittal_alignment, theta, theta_eff, tilt_coefficient};
+use crate::episode::{Episode, StepRecord};
 use crate::error::{LocoError, Result};
-use crate::metrics::PathLength;
 use crate::reward::{self, JointGroup, NUM_TERMS, PdwSettings, StepState};
 use crate::spec::{CommandSet, Condition, VbCap};
-use crate::stride::{self, LegSample, PhaseBins};
+use crate::stride;
+
+pub use crate::episode::EpisodeSummary;
 
 /// Action scale about the default pose (tab:impl_sim: 0.25).
 pub const ACTION_SCALE: f32 = 0.25;
@@ -90,67 +92,6 @@ pub struct AmpOptions {
     pub config: AmpConfig,
 }
 
-/// One finished episode, as the evaluation reports it.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeSummary {
-    /// Environment index.
-    pub env: usize,
-    /// Control steps T.
-    pub steps: u32,
-    /// Ended in a terminal state (fell) rather than at the time limit.
-    pub terminated: bool,
-    /// Command at the episode's start (v_x*, v_y*, ω_z*).
-    pub command: [f64; 3],
-    /// Distance travelled d [m]: the base's path length in the horizontal
-    /// plane (Sec. IV-D; `metrics::PathLength`).
-    pub distance: f64,
-    /// Straight-line displacement of the base, start to end [m].
-    #[serde(default)]
-    pub displacement: f64,
-    /// Realised mean speed d / (T Δt) [m/s], on the distance travelled.
-    pub mean_speed: f64,
-    /// (1/T) Σ |v_x − v_x*| (sagittal form) [m/s].
-    pub tracking_error_x: f64,
-    /// (1/T) Σ ‖v_xy − c_v‖ (planar form) [m/s].
-    pub tracking_error_xy: f64,
-    /// (1/T) Σ |ω_z − ω_z*| [rad/s] (yaw rate in the yaw frame).
-    #[serde(default)]
-    pub tracking_error_yaw: f64,
-    /// Progress along the commanded direction [m]: Σ_t (v_xy · ĉ_v) Δt in
-    /// the yaw frame (ĉ_v the command in force; 0 while it is zero).
-    #[serde(default)]
-    pub progress: f64,
-    /// The distance the command asked for [m]: Σ_t ‖c_v‖ Δt.
-    #[serde(default)]
-    pub commanded_distance: f64,
-    /// W⁺ [J]: Σ_t Σ_j [τ q̇]₊ Δt, per joint before summing.
-    pub work_pos: f64,
-    /// W⁻ [J]: Σ_t Σ_j |min(τ q̇, 0)| Δt.
-    pub work_neg: f64,
-    /// Air-to-contact transitions of either foot.
-    pub step_events: u32,
-    /// Mean stance duration per foot (left, right) [s]: stances are maximal
-    /// runs of vertical ankle contact, those cut by the episode's ends included;
-    /// 0 for a foot that never touched down.
-    pub stance_mean: [f64; 2],
-    /// Stances per foot (left, right), those cut by the episode's ends
-    /// included: 1 for a foot that never lifted.
-    #[serde(default)]
-    pub stance_count: [u32; 2],
-    /// Undiscounted return.
-    pub episode_return: f64,
-    /// Mean linear-velocity tracking kernel over the full episode length.
-    pub tracking_kernel: f64,
-    /// Positive work W⁺_j of the sagittal groups (ankle pitch, knee, hip
-    /// pitch; left + right) [J] (Sec. IV-D joint-level work).
-    #[serde(default)]
-    pub group_work_pos: [f64; 3],
-    /// Both legs' accepted strides, binned by speed (App. C); empty unless
-    /// the task records strides.
-    #[serde(default, skip_serializing_if = "PhaseBins::is_empty")]
-    pub phase: PhaseBins,
-}
-
 /// What one PPO update's rollout did, for the training log (fields missing
 /// from a stored row read as their defaults, as in `run::UpdateLog`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -175,40 +116,11 @@ pub struct RolloutStats {
 #[derive(Clone, Debug)]
 struct EnvState {
     cmd: Command,
-    start_cmd: [f64; 3],
     action: Vec<f32>,
     action_prev: Vec<f32>,
     qd_prev: Vec<f32>,
-    steps: u32,
-    ret: f64,
-    f1_sum: f64,
-    step_events: u32,
-    contact_prev: [bool; 2],
-    stance_len: [u32; 2],
-    stance_sum: [f64; 2],
-    stance_count: [u32; 2],
-    path: PathLength,
-    err_x: f64,
-    err_xy: f64,
-    err_yaw: f64,
-    progress: f64,
-    commanded: f64,
-    work_pos: f64,
-    work_neg: f64,
-    group_work: [f64; 3],
-    legs: [Vec<LegSample>; 2],
+    episode: Episode,
     rng: ChaCha8Rng,
-}
-
-impl EnvState {
-    /// Records foot `k`'s running stance, if any, and starts none.
-    fn end_stance(&mut self, k: usize, dt: f64) {
-        if self.stance_len[k] > 0 {
-            self.stance_sum[k] += self.stance_len[k] as f64 * dt;
-            self.stance_count[k] += 1;
-            self.stance_len[k] = 0;
-        }
-    }
 }
 
 /// Serialisable curriculum state, for checkpoints.
@@ -261,6 +173,8 @@ pub struct LocomotionEnv {
     window_steps: u64,
     finished: Vec<EpisodeSummary>,
     scratch_targets: Vec<f32>,
+    /// Per body, its contact force magnitude this step (term 14).
+    scratch_force: Vec<f64>,
 }
 
 fn f64x3(v: [f32; 3]) -> [f64; 3] {
@@ -371,28 +285,10 @@ impl LocomotionEnv {
                 rng.set_stream(1_000_000 + i as u64);
                 EnvState {
                     cmd: Command::start([0.0; 3]),
-                    start_cmd: [0.0; 3],
                     action: vec![0.0; nj],
                     action_prev: vec![0.0; nj],
                     qd_prev: vec![0.0; nj],
-                    steps: 0,
-                    ret: 0.0,
-                    f1_sum: 0.0,
-                    step_events: 0,
-                    contact_prev: [true; 2],
-                    stance_len: [0; 2],
-                    stance_sum: [0.0; 2],
-                    stance_count: [0; 2],
-                    path: PathLength::default(),
-                    err_x: 0.0,
-                    err_xy: 0.0,
-                    err_yaw: 0.0,
-                    progress: 0.0,
-                    commanded: 0.0,
-                    work_pos: 0.0,
-                    work_neg: 0.0,
-                    group_work: [0.0; 3],
-                    legs: [Vec::new(), Vec::new()],
+                    episode: Episode::default(),
                     rng,
                 }
             })
@@ -442,6 +338,7 @@ impl LocomotionEnv {
             window_steps: 0,
             finished: Vec::new(),
             scratch_targets: vec![0.0; n * nj],
+            scratch_force: Vec::new(),
             opts,
         };
         env.set_progress(0.0);
@@ -625,28 +522,10 @@ impl LocomotionEnv {
         let qd = frame.qd.clone();
         let e = &mut self.envs[i];
         e.cmd = Command::start(target);
-        e.start_cmd = target;
         e.action.fill(0.0);
         e.action_prev.fill(0.0);
         e.qd_prev.copy_from_slice(&qd);
-        e.steps = 0;
-        e.ret = 0.0;
-        e.f1_sum = 0.0;
-        e.step_events = 0;
-        e.contact_prev = [true; 2];
-        e.stance_len = [0; 2];
-        e.stance_sum = [0.0; 2];
-        e.stance_count = [0; 2];
-        e.path = PathLength::start(xy);
-        e.err_x = 0.0;
-        e.err_xy = 0.0;
-        e.err_yaw = 0.0;
-        e.progress = 0.0;
-        e.commanded = 0.0;
-        e.work_pos = 0.0;
-        e.work_neg = 0.0;
-        e.group_work = [0.0; 3];
-        e.legs.iter_mut().for_each(Vec::clear);
+        e.episode.restart(target, xy);
         let (o, c) = self.observation(i);
         self.actor.reset(i, &o);
         self.critic.reset(i, &c);
@@ -755,7 +634,66 @@ impl VecEnv for LocomotionEnv {
 }
 
 impl LocomotionEnv {
+    /// One control step of every environment: actions to joint targets, the
+    /// simulator's step, then per environment its reward, its episode's
+    /// totals, and either the episode's end (summary, reset) or its next
+    /// command and observation.
     fn step_task(&mut self, actions: &[f32]) -> Result<StepOutput> {
+        let n = self.envs.len();
+        self.apply_actions(actions)?;
+        self.batch.step(&self.scratch_targets)?;
+        // Style rewards of (Φ(s_t), Φ(s_{t+1})), before any episode resets.
+        let style = match self.prior.as_mut() {
+            Some(p) => Some(p.step(self.batch.frames())?),
+            None => None,
+        };
+        let pdw = self.pdw_settings();
+        let mut out = StepOutput {
+            obs: Vec::new(),
+            critic_obs: Vec::new(),
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            episode_returns: vec![None; n],
+        };
+        for i in 0..n {
+            let (fell, task, kernel) = self.score(i, &pdw);
+            let r = match (&self.prior, &style) {
+                (Some(p), Some(style)) => p.mix(task, style[i], self.dt),
+                _ => task,
+            };
+            let record = self.step_record(i, r, kernel);
+            self.window_f1 += kernel;
+            let e = &mut self.envs[i];
+            e.qd_prev.copy_from_slice(&self.batch.env(i).frame().qd);
+            e.episode.record(&record, self.dt, self.opts.record_strides);
+            out.rewards[i] = r as f32;
+            let truncated = !fell && e.episode.steps() >= self.episode_steps;
+            out.terminated[i] = fell;
+            out.truncated[i] = truncated;
+            if fell || truncated {
+                let summary = e.episode.finish(i, fell, self.dt, self.episode_steps);
+                out.episode_returns[i] = Some(summary.episode_return as f32);
+                self.finished.push(summary);
+                self.batch.env_mut(i).reset();
+                self.begin_episode(i);
+                if let Some(p) = self.prior.as_mut() {
+                    p.observe_one(i, self.batch.env(i).frame())?;
+                }
+            } else {
+                self.continue_episode(i);
+            }
+        }
+        self.stats_steps += n as u64;
+        self.window_steps += n as u64;
+        out.obs = self.actor.stacked().to_vec();
+        out.critic_obs = self.critic.stacked().to_vec();
+        Ok(out)
+    }
+
+    /// Joint targets q̄ + 0.25 a (tab:impl_sim) and each environment's
+    /// gravity for the coming step.
+    fn apply_actions(&mut self, actions: &[f32]) -> Result<()> {
         let (n, nj) = (self.envs.len(), self.nj);
         if actions.len() != n * nj {
             return Err(LocoError::Spec {
@@ -780,201 +718,104 @@ impl LocomotionEnv {
             let g = self.gravity_for(i);
             self.batch.set_gravity(i, g);
         }
-        self.batch.step(&self.scratch_targets)?;
-        // Style rewards of (Φ(s_t), Φ(s_{t+1})), before any episode resets.
-        let style = match self.prior.as_mut() {
-            Some(p) => Some(p.step(self.batch.frames())?),
-            None => None,
+        Ok(())
+    }
+
+    /// Env `i` after the step: whether it fell (a terminal body on the
+    /// floor, or tilted past [`MAX_TILT`]), its task reward r_t (adding each
+    /// term's share to the log's sums) and its tracking kernel f_1.
+    fn score(&mut self, i: usize, pdw: &PdwSettings) -> (bool, f64, f64) {
+        let frame = self.batch.env(i).frame();
+        let gravity_body = nominal_gravity_body(frame.base_quat);
+        let tilt_cos = -gravity_body[2];
+        let fell = self.terminal_bodies.iter().any(|b| frame.body_on_floor[*b])
+            || tilt_cos < MAX_TILT.cos();
+        self.scratch_force.clear();
+        self.scratch_force.extend(
+            frame
+                .body_contact_force
+                .iter()
+                .map(|f| ((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) as f64).sqrt()),
+        );
+        let e = &self.envs[i];
+        let state = StepState {
+            cmd: e.cmd.current,
+            lin_vel_yaw: f64x3(frame.lin_vel_yaw),
+            ang_vel_body: f64x3(frame.ang_vel_body),
+            yaw_rate: frame.ang_vel_world[2] as f64,
+            gravity_body,
+            q: &frame.q,
+            qd: &frame.qd,
+            qd_prev: &e.qd_prev,
+            tau: &frame.tau,
+            action: &e.action,
+            action_prev: &e.action_prev,
+            q_default: &self.q_default,
+            limits: &self.limits,
+            groups: &self.groups,
+            body_force: &self.scratch_force,
+            contact_exempt: &self.contact_exempt,
+            feet_contact: [frame.foot_contact[0], frame.foot_contact[1]],
+            terminated: fell,
+            dt: self.dt,
         };
-        let pdw = self.pdw_settings();
-        let mut out = StepOutput {
-            obs: Vec::new(),
-            critic_obs: Vec::new(),
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            episode_returns: vec![None; n],
+        let base = reward::base_terms(&state);
+        let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, pdw));
+        for (s, p) in self.term_sums.iter_mut().zip(&parts) {
+            *s += p;
+        }
+        (fell, task, base[reward::LIN_VEL_TRACKING])
+    }
+
+    /// What env `i`'s step adds to its episode (Sec. IV-D's quantities).
+    fn step_record(&self, i: usize, reward: f64, tracking_kernel: f64) -> StepRecord {
+        let frame = self.batch.env(i).frame();
+        let v = frame.lin_vel_yaw;
+        let c = self.envs[i].cmd.current;
+        // Progress along the commanded direction, both in the yaw frame,
+        // so an arc under a turning command progresses all along it.
+        let c_speed = c[0].hypot(c[1]);
+        let along = if c_speed > 0.0 {
+            (v[0] as f64 * c[0] + v[1] as f64 * c[1]) / c_speed
+        } else {
+            0.0
         };
-        let mut body_force = Vec::new();
-        for i in 0..n {
-            let frame = self.batch.env(i).frame();
-            let gravity_body = nominal_gravity_body(frame.base_quat);
-            let tilt_cos = -gravity_body[2];
-            let fell = self.terminal_bodies.iter().any(|b| frame.body_on_floor[*b])
-                || tilt_cos < MAX_TILT.cos();
-            body_force.clear();
-            body_force.extend(
-                frame
-                    .body_contact_force
-                    .iter()
-                    .map(|f| ((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) as f64).sqrt()),
-            );
-            let e = &self.envs[i];
-            let feet = [frame.foot_contact[0], frame.foot_contact[1]];
-            let state = StepState {
-                cmd: e.cmd.current,
-                lin_vel_yaw: f64x3(frame.lin_vel_yaw),
-                ang_vel_body: f64x3(frame.ang_vel_body),
-                yaw_rate: frame.ang_vel_world[2] as f64,
-                gravity_body,
-                q: &frame.q,
-                qd: &frame.qd,
-                qd_prev: &e.qd_prev,
-                tau: &frame.tau,
-                action: &e.action,
-                action_prev: &e.action_prev,
-                q_default: &self.q_default,
-                limits: &self.limits,
-                groups: &self.groups,
-                body_force: &body_force,
-                contact_exempt: &self.contact_exempt,
-                feet_contact: feet,
-                terminated: fell,
-                dt: self.dt,
-            };
-            let base = reward::base_terms(&state);
-            let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, &pdw));
-            let r = match (&self.prior, &style) {
-                (Some(p), Some(style)) => p.mix(task, style[i], self.dt),
-                _ => task,
-            };
-            for (s, p) in self.term_sums.iter_mut().zip(&parts) {
-                *s += p;
-            }
-            let v = frame.lin_vel_yaw;
-            let c = self.envs[i].cmd.current;
-            let err_x = (v[0] as f64 - c[0]).abs();
-            let err_xy = (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]);
-            let err_yaw = (frame.ang_vel_yaw[2] as f64 - c[2]).abs();
-            // Progress along the commanded direction, both in the yaw frame,
-            // so an arc under a turning command progresses all along it.
-            let c_speed = c[0].hypot(c[1]);
-            let along = if c_speed > 0.0 {
-                (v[0] as f64 * c[0] + v[1] as f64 * c[1]) / c_speed
-            } else {
-                0.0
-            };
-            let wp: f64 = frame.work_pos.iter().map(|x| *x as f64).sum();
-            let wn: f64 = frame.work_neg.iter().map(|x| *x as f64).sum();
-            let mut group_work = [0.0; 3];
-            let mut leg_power = [[0.0; 3]; 2];
-            for (j, s) in self.sagittal.iter().enumerate() {
-                if let Some((g, leg)) = *s {
-                    group_work[g] += frame.work_pos[j] as f64;
-                    // Net power over the step, per nominal kilogram (App. C).
-                    leg_power[leg][g] =
-                        (frame.work_pos[j] - frame.work_neg[j]) as f64 / (self.dt * COT_MASS);
-                }
-            }
-            let qd = frame.qd.clone();
-            let pos = [frame.base_pos[0] as f64, frame.base_pos[1] as f64];
-            let dt = self.dt;
-            let e = &mut self.envs[i];
-            e.qd_prev.copy_from_slice(&qd);
-            e.path.push(pos);
-            e.steps += 1;
-            e.ret += r;
-            e.f1_sum += base[0];
-            self.window_f1 += base[0];
-            e.err_x += err_x;
-            e.err_xy += err_xy;
-            e.err_yaw += err_yaw;
-            e.progress += along * dt;
-            e.commanded += c_speed * dt;
-            e.work_pos += wp;
-            e.work_neg += wn;
-            for (a, w) in e.group_work.iter_mut().zip(group_work) {
-                *a += w;
-            }
-            if self.opts.record_strides {
-                for (k, leg) in e.legs.iter_mut().enumerate() {
-                    leg.push(LegSample {
-                        contact: feet[k],
-                        power: leg_power[k],
-                        speed: v[0] as f64,
-                    });
-                }
-            }
-            for (k, &down) in feet.iter().enumerate() {
-                if down {
-                    if !e.contact_prev[k] {
-                        // A step event: air → contact (Sec. V-C).
-                        e.step_events += 1;
-                    }
-                    e.stance_len[k] += 1;
-                } else {
-                    // Lift-off ends a stance (a maximal run of contact).
-                    e.end_stance(k, dt);
-                }
-                e.contact_prev[k] = down;
-            }
-            out.rewards[i] = r as f32;
-            let truncated = !fell && e.steps >= self.episode_steps;
-            out.terminated[i] = fell;
-            out.truncated[i] = truncated;
-            if fell || truncated {
-                // A stance still running at the end counts with its length so
-                // far: a foot that never lifts has one stance of the whole episode.
-                for k in 0..2 {
-                    e.end_stance(k, dt);
-                }
-                let d = e.path.travelled();
-                let t = e.steps as f64;
-                let mean = |s: f64, c: u32| if c > 0 { s / c as f64 } else { 0.0 };
-                let summary = EpisodeSummary {
-                    env: i,
-                    steps: e.steps,
-                    terminated: fell,
-                    command: e.start_cmd,
-                    distance: d,
-                    displacement: e.path.displacement(),
-                    mean_speed: d / (t * dt),
-                    tracking_error_x: e.err_x / t,
-                    tracking_error_xy: e.err_xy / t,
-                    tracking_error_yaw: e.err_yaw / t,
-                    progress: e.progress,
-                    commanded_distance: e.commanded,
-                    work_pos: e.work_pos,
-                    work_neg: e.work_neg,
-                    step_events: e.step_events,
-                    stance_mean: [
-                        mean(e.stance_sum[0], e.stance_count[0]),
-                        mean(e.stance_sum[1], e.stance_count[1]),
-                    ],
-                    stance_count: e.stance_count,
-                    episode_return: e.ret,
-                    tracking_kernel: e.f1_sum / self.episode_steps as f64,
-                    group_work_pos: e.group_work,
-                    phase: {
-                        let mut bins = PhaseBins::default();
-                        for leg in &e.legs {
-                            for s in stride::strides(leg, dt) {
-                                bins.add(&s);
-                            }
-                        }
-                        bins
-                    },
-                };
-                out.episode_returns[i] = Some(e.ret as f32);
-                self.finished.push(summary);
-                self.batch.env_mut(i).reset();
-                self.begin_episode(i);
-                if let Some(p) = self.prior.as_mut() {
-                    p.observe_one(i, self.batch.env(i).frame())?;
-                }
-            } else {
-                let t = e.steps as f64 * dt;
-                let new_target = self.envs[i].cmd.resample_due(t).then(|| self.new_target(i));
-                self.envs[i].cmd.advance(t, new_target);
-                let (o, c) = self.observation(i);
-                self.actor.push(i, &o);
-                self.critic.push(i, &c);
+        let mut group_work = [0.0; 3];
+        let mut leg_power = [[0.0; 3]; 2];
+        for (j, s) in self.sagittal.iter().enumerate() {
+            if let Some((g, leg)) = *s {
+                group_work[g] += frame.work_pos[j] as f64;
+                // Net power over the step, per nominal kilogram (App. C).
+                leg_power[leg][g] =
+                    (frame.work_pos[j] - frame.work_neg[j]) as f64 / (self.dt * COT_MASS);
             }
         }
-        self.stats_steps += n as u64;
-        self.window_steps += n as u64;
-        out.obs = self.actor.stacked().to_vec();
-        out.critic_obs = self.critic.stacked().to_vec();
-        Ok(out)
+        StepRecord {
+            reward,
+            tracking_kernel,
+            err_x: (v[0] as f64 - c[0]).abs(),
+            err_xy: (v[0] as f64 - c[0]).hypot(v[1] as f64 - c[1]),
+            err_yaw: (frame.ang_vel_yaw[2] as f64 - c[2]).abs(),
+            along,
+            commanded_speed: c_speed,
+            work_pos: frame.work_pos.iter().map(|x| *x as f64).sum(),
+            work_neg: frame.work_neg.iter().map(|x| *x as f64).sum(),
+            group_work,
+            base_xy: [frame.base_pos[0] as f64, frame.base_pos[1] as f64],
+            feet: [frame.foot_contact[0], frame.foot_contact[1]],
+            leg_power,
+            speed_x: v[0] as f64,
+        }
+    }
+
+    /// Env `i` goes on: its command advances (resampled when due) and its
+    /// observation joins the history.
+    fn continue_episode(&mut self, i: usize) {
+        let t = self.envs[i].episode.steps() as f64 * self.dt;
+        let new_target = self.envs[i].cmd.resample_due(t).then(|| self.new_target(i));
+        self.envs[i].cmd.advance(t, new_target);
+        let (o, c) = self.observation(i);
+        self.actor.push(i, &o);
+        self.critic.push(i, &c);
     }
 }

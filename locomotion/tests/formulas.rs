@@ -255,6 +255,9 @@ fn the_reward_is_dt_times_the_weighted_sum() {
     assert!(close(parts[0], 0.02 * t[0], 1e-12));
     assert!(close(parts[9], 0.02 * -2e-5 * 25.0, 1e-15));
     assert_eq!(term_names()[16], "bilateral_flight");
+    // The tracking kernel the walking criterion reads is term 1, by name.
+    assert_eq!(BASE_TERMS[LIN_VEL_TRACKING].name, "lin_vel_tracking");
+    assert_eq!(t[LIN_VEL_TRACKING], (BASE_TERMS[0].f)(&s));
 }
 
 fn pdw(sigma: f64, relative: bool) -> PdwSettings {

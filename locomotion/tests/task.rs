@@ -247,6 +247,49 @@ fn bad_study_files_name_the_file_the_key_and_the_problem() {
     assert!(e.contains("tilt_pairs[0]") && e.contains("`c`"), "{e}");
 }
 
+#[test]
+fn a_study_names_a_shared_scale_set_and_overrides_it_key_by_key() {
+    let shared = MINIMAL.replace("seeds = [1]", "seeds = [1]\nscales = \"g1_12dof\"");
+    // The set's scales, the study's own keys on top, its own scale added.
+    let s = Study::parse(
+        &shared.replace(
+            "[scale.smoke]\nrobot = \"g1_sagittal\"",
+            "[scale.smoke]\nomni_episodes = 24\n[scale.tiny]\nrobot = \"g1_sagittal\"",
+        ),
+        "ok.toml",
+    )
+    .unwrap();
+    let smoke = s.scale("smoke").unwrap();
+    assert_eq!(
+        (smoke.robot.as_str(), smoke.omni_episodes, smoke.envs),
+        ("g1_12dof", 24, 4)
+    );
+    assert_eq!(s.scale("laptop").unwrap().updates, 4000);
+    assert_eq!(s.scale("paper").unwrap().robot, "g1_29dof");
+    assert_eq!(s.scale("tiny").unwrap().robot, "g1_sagittal");
+    // A set alone is enough: no [scale.*] of the study's own.
+    let bare = shared.replace("[scale.smoke]\nrobot = \"g1_sagittal\"", "");
+    assert_eq!(Study::parse(&bare, "ok.toml").unwrap().scales.len(), 3);
+    // Unknown set, wrong type, a bad override: named.
+    let e = parse_err(&shared.replace("g1_12dof", "g3"));
+    assert!(
+        e.contains("scales") && e.contains("`g3`") && e.contains("sagittal"),
+        "{e}"
+    );
+    let e = parse_err(&shared.replace("\"g1_12dof\"", "3"));
+    assert!(e.contains("scales") && e.contains("string"), "{e}");
+    let e = parse_err(&shared.replace("robot = \"g1_sagittal\"", "envs = -1"));
+    assert!(e.contains("scale.smoke") && e.contains("envs"), "{e}");
+    // No set and no scales: the error says how to give them.
+    let e = parse_err(&MINIMAL.replace("[scale.smoke]\nrobot = \"g1_sagittal\"", ""));
+    assert!(e.contains("scale") && e.contains("scales"), "{e}");
+    // Every shared set parses as scales alone.
+    for (name, _) in locomotion::spec::SHARED_SCALES {
+        let s = Study::parse(&bare.replace("g1_12dof", name), name).unwrap();
+        assert!(s.scales.contains_key("smoke"), "{name}");
+    }
+}
+
 /// The error `--set set` gives, as the user reads it.
 fn override_err(c: &mut Condition, s: &mut Scale, set: &str) -> String {
     apply_overrides(c, s, &[set.to_string()])

@@ -271,7 +271,7 @@ enum Command {
         /// Study id.
         #[arg(long)]
         study: i64,
-        /// Table: one of `GET /api/studies/ID/tables` (`server::tables::TABLES`),
+        /// Table: one of `GET /api/studies/ID/tables` (`server::results::tables::TABLES`),
         /// or one of the paper's names for it.
         #[arg(long, value_parser = table_names())]
         table: String,
@@ -622,7 +622,7 @@ enum RobotCommand {
 /// The names `--table` accepts, from the server's table registry.
 fn table_names() -> clap::builder::PossibleValuesParser {
     clap::builder::PossibleValuesParser::new(
-        server::tables::TABLES
+        server::results::tables::TABLES
             .iter()
             .flat_map(|t| std::iter::once(t.name).chain(t.paper_names.iter().copied())),
     )

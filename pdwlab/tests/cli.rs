@@ -159,16 +159,20 @@ fn architecture_map_and_source_tree_agree_in_both_directions() {
         .filter(|(d, _)| !d.is_empty() && !d.starts_with("vendor/"))
     {
         let src = root.join(dir).join("src");
+        // Files are named by their path under `src/` (`api/mod.rs`); a
+        // path outside it (`server/tests/leases.rs`) must exist too.
         let named: std::collections::BTreeSet<&str> = body
             .split('`')
             .skip(1)
             .step_by(2)
             .flat_map(|s| s.split(", "))
-            .filter(|n| n.ends_with(".rs") && !n.contains('/'))
+            .filter(|n| n.ends_with(".rs") && !n.contains(' '))
             .collect();
         for name in &named {
             assert!(
-                src.join(name).is_file() || root.join(dir).join(name).is_file(),
+                src.join(name).is_file()
+                    || root.join(dir).join(name).is_file()
+                    || root.join(name).is_file(),
                 "ARCHITECTURE.md names missing {dir}/src/{name}"
             );
             checked += 1;
@@ -176,14 +180,27 @@ fn architecture_map_and_source_tree_agree_in_both_directions() {
         if !src.is_dir() {
             continue;
         }
-        for entry in std::fs::read_dir(&src).unwrap() {
-            let file = entry.unwrap().file_name().into_string().unwrap();
-            // A crate root is its heading's subject; every other file is named.
-            if file.ends_with(".rs") && file != "lib.rs" && file != "main.rs" {
-                assert!(
-                    named.contains(file.as_str()),
-                    "{dir}/src/{file} is not in ARCHITECTURE.md's section on `{dir}/`"
-                );
+        let mut stack = vec![src.clone()];
+        while let Some(d) = stack.pop() {
+            for entry in std::fs::read_dir(&d).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    stack.push(path);
+                    continue;
+                }
+                let file = path
+                    .strip_prefix(&src)
+                    .unwrap()
+                    .to_str()
+                    .unwrap()
+                    .replace('\\', "/");
+                // A crate root is its heading's subject; every other file is named.
+                if file.ends_with(".rs") && file != "lib.rs" && file != "main.rs" {
+                    assert!(
+                        named.contains(file.as_str()),
+                        "{dir}/src/{file} is not in ARCHITECTURE.md's section on `{dir}/`"
+                    );
+                }
             }
         }
     }
@@ -564,7 +581,7 @@ fn a_walking_policy_s_simulated_traversals_recover_their_distance() {
 }
 
 /// The README's `pdwlab export` row, `pdwlab export --help` and the
-/// server's list of tables name the same tables (`server::tables::TABLES`).
+/// server's list of tables name the same tables (`server::results::tables::TABLES`).
 #[test]
 fn every_table_is_in_the_readme_and_the_export_help() {
     let readme =
@@ -574,7 +591,7 @@ fn every_table_is_in_the_readme_and_the_export_help() {
         .find(|l| l.starts_with("| `pdwlab export --study"))
         .expect("the README's export row");
     let (_, help, _) = pdwlab(&["export", "--help"]);
-    for t in server::tables::TABLES {
+    for t in server::results::tables::TABLES {
         assert!(
             row.contains(&format!("`{}` (", t.name)),
             "README: {}",

@@ -290,6 +290,14 @@ pub const LEASE_HEADER: &str = "x-pdwlab-lease";
 /// The header a checkpoint download names its update in.
 pub const UPDATE_HEADER: &str = "x-pdwlab-update";
 
+/// The header that makes a study submission idempotent: a submission sent
+/// again under the same key creates nothing more.
+pub const IDEMPOTENCY_HEADER: &str = "idempotency-key";
+
+/// The header that carries the next page's cursor (`after=` for runs,
+/// `before=` for studies) when a list page is full.
+pub const NEXT_PAGE_HEADER: &str = "x-next-page";
+
 /// The largest JSON body the server reads on its routes other than the
 /// checkpoint upload [bytes]; a worker sizes its episode batches under it.
 pub const MAX_JSON_BODY: usize = 2 * 1024 * 1024;

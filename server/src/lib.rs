@@ -5,17 +5,16 @@
 //! workers claim runs under leases they renew by heartbeat, stream their
 //! training logs, upload checkpoints and episodes, and complete the run. A
 //! lapsed lease puts the run back in the queue, to resume from its last
-//! checkpoint on the next worker. Tables ([`tables`]) are built from the
-//! stored episodes with `analysis`. Knows nothing of physics: the worker
+//! checkpoint on the next worker. Tables and figures ([`results`]) are
+//! built from the stored episodes with `analysis`. Knows nothing of physics: the worker
 //! trains; the server keeps the books.
 #![deny(missing_docs)]
 
 pub mod api;
 pub mod error;
-pub mod figures;
 pub mod openapi;
+pub mod results;
 pub mod store;
-pub mod tables;
 mod web;
 
 use std::future::Future;

@@ -77,8 +77,10 @@ pub struct TableName;
 
 impl PartialSchema for TableName {
     fn schema() -> RefOr<Schema> {
-        let ours = crate::tables::TABLES.iter().map(|t| t.name.to_string());
-        let paper = crate::tables::TABLES
+        let ours = crate::results::tables::TABLES
+            .iter()
+            .map(|t| t.name.to_string());
+        let paper = crate::results::tables::TABLES
             .iter()
             .flat_map(|t| t.paper_names.iter().map(|p| p.to_string()));
         one_of(ours.chain(paper).collect())
@@ -96,7 +98,7 @@ pub struct FigureFile;
 
 impl PartialSchema for FigureFile {
     fn schema() -> RefOr<Schema> {
-        let names = crate::figures::FIGURES.iter().map(|f| f.name);
+        let names = crate::results::figures::FIGURES.iter().map(|f| f.name);
         one_of(
             names
                 .flat_map(|n| [n.to_string(), format!("{n}.svg")])
