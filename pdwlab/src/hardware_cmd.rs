@@ -131,7 +131,7 @@ pub fn import(
     let metres: f64 = rows.iter().map(|r| r.recovery.distance).sum();
     let answer = crate::service_cmd::post_json(
         server,
-        &format!("/api/studies/{study}/traversals"),
+        &protocol::paths::study_traversals(study),
         token,
         &protocol::TraversalBatch { rows },
         &format!("study {study}"),

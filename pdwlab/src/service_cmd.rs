@@ -219,7 +219,7 @@ fn submit_sweep(server: &str, token: &str, sweep: &Sweep) -> Result<Submitted> {
     };
     let text = post_json(
         server,
-        "/api/studies",
+        protocol::paths::STUDIES,
         token,
         &body,
         &sweep.file.display().to_string(),
@@ -273,7 +273,7 @@ fn wait(
     loop {
         check()?;
         let info: StudyInfo =
-            serde_json::from_str(&get_text(server, &format!("/api/studies/{study}"))?)?;
+            serde_json::from_str(&get_text(server, &protocol::paths::study(study))?)?;
         let p = &info.progress;
         let counts = format!(
             "{} running, {} queued, {} failed",
@@ -353,11 +353,10 @@ pub fn submit(
     }
     if out.failed > 0 {
         bail!(
-            "{} of {} runs failed (see {}/api/runs?study={})",
+            "{} of {} runs failed (see {server}{})",
             out.failed,
             out.runs,
-            server,
-            out.study
+            protocol::paths::runs_of_study(out.study)
         );
     }
     Ok(())
@@ -368,10 +367,7 @@ pub fn export(server: &str, study: i64, table: &str, format: &str) -> Result<()>
     if !matches!(format, "csv" | "latex") {
         bail!("--format: `{format}` is not csv or latex");
     }
-    let text = get_text(
-        server,
-        &format!("/api/studies/{study}/tables/{table}?format={format}"),
-    )?;
+    let text = get_text(server, &protocol::paths::study_table(study, table, format))?;
     print!("{text}");
     Ok(())
 }
@@ -412,7 +408,7 @@ pub fn slurm(o: &Slurm) -> Result<()> {
         bail!("--threads must be at least 1");
     }
     let info: StudyInfo =
-        serde_json::from_str(&get_text(&o.server, &format!("/api/studies/{}", o.study))?)?;
+        serde_json::from_str(&get_text(&o.server, &protocol::paths::study(o.study))?)?;
     let binary = match &o.pdwlab {
         Some(p) => p.clone(),
         None => std::env::current_exe()
@@ -587,16 +583,15 @@ pub fn up(opts: Up) -> Result<()> {
                         "CoT against the baseline, paired over seeds",
                     ),
                 ] {
-                    if let Ok(t) = get_text(
-                        &url,
-                        &format!("/api/studies/{}/tables/{table}?format=csv", sub.study),
-                    ) {
+                    if let Ok(t) =
+                        get_text(&url, &protocol::paths::study_table(sub.study, table, "csv"))
+                    {
                         println!("\n{what} (CSV):\n{t}");
                     }
                 }
                 println!(
-                    "see the results: {url}/   (runs: {url}/api/runs?study={})",
-                    sub.study
+                    "see the results: {url}/   (runs: {url}{})",
+                    protocol::paths::runs_of_study(sub.study)
                 );
                 println!(
                     "export a table:  pdwlab export --server {url} --study {} --table summary --format latex",

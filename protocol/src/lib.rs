@@ -283,6 +283,104 @@ pub struct EpisodeRow<R = serde_json::Value> {
     pub record: R,
 }
 
+/// The API's paths as clients build them. The server declares the same
+/// templates in its route annotations (utoipa takes literals there); a
+/// server test checks that every template here is a documented path of its
+/// OpenAPI document, so the two cannot drift apart.
+pub mod paths {
+    /// `POST` a study, `GET` the list.
+    pub const STUDIES: &str = "/api/studies";
+    /// `GET` one study.
+    pub fn study(id: i64) -> String {
+        format!("{STUDIES}/{id}")
+    }
+    /// `GET` one table of a study, as `format` (json, csv or latex).
+    pub fn study_table(id: i64, table: &str, format: &str) -> String {
+        format!("{STUDIES}/{id}/tables/{table}?format={format}")
+    }
+    /// `POST` hardware traversals to a study, `GET` them.
+    pub fn study_traversals(id: i64) -> String {
+        format!("{STUDIES}/{id}/traversals")
+    }
+    /// `GET` the runs, of one study.
+    pub fn runs_of_study(id: i64) -> String {
+        format!("{RUNS}?study={id}")
+    }
+    /// The runs.
+    pub const RUNS: &str = "/api/runs";
+    /// `POST` a claim.
+    pub const WORKER_CLAIM: &str = "/api/worker/claim";
+
+    /// What a worker does to a run it holds, each one path
+    /// (`/api/worker/runs/{id}/ACTION`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum RunAction {
+        /// Extend the lease; hear of a cancellation.
+        Heartbeat,
+        /// Upload training-curve rows.
+        Curve,
+        /// Upload evaluation episodes.
+        Episodes,
+        /// Upload (`PUT`) or download (`GET`) the checkpoint.
+        Checkpoint,
+        /// The run succeeded.
+        Complete,
+        /// The attempt failed.
+        Fail,
+        /// Give the run back, the attempt unspent.
+        Release,
+    }
+
+    impl RunAction {
+        /// Every action.
+        pub const ALL: [RunAction; 7] = [
+            RunAction::Heartbeat,
+            RunAction::Curve,
+            RunAction::Episodes,
+            RunAction::Checkpoint,
+            RunAction::Complete,
+            RunAction::Fail,
+            RunAction::Release,
+        ];
+
+        /// The path's last segment.
+        pub fn as_str(self) -> &'static str {
+            match self {
+                RunAction::Heartbeat => "heartbeat",
+                RunAction::Curve => "curve",
+                RunAction::Episodes => "episodes",
+                RunAction::Checkpoint => "checkpoint",
+                RunAction::Complete => "complete",
+                RunAction::Fail => "fail",
+                RunAction::Release => "release",
+            }
+        }
+    }
+
+    /// The path of `action` on run `run`.
+    pub fn worker_run(run: i64, action: RunAction) -> String {
+        format!("/api/worker/runs/{run}/{}", action.as_str())
+    }
+
+    /// Every path template above, as the OpenAPI document spells it.
+    pub fn templates() -> Vec<String> {
+        let mut out = vec![
+            STUDIES.to_string(),
+            format!("{STUDIES}/{{id}}"),
+            format!("{STUDIES}/{{id}}/tables/{{name}}"),
+            format!("{STUDIES}/{{id}}/traversals"),
+            RUNS.to_string(),
+            WORKER_CLAIM.to_string(),
+        ];
+        out.extend(
+            RunAction::ALL
+                .iter()
+                .map(|a| format!("/api/worker/runs/{{id}}/{}", a.as_str())),
+        );
+        out
+    }
+}
+
 /// The header a checkpoint transfer carries its lease in (the body is the
 /// file).
 pub const LEASE_HEADER: &str = "x-pdwlab-lease";

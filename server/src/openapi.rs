@@ -340,4 +340,22 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn every_path_a_client_builds_is_a_documented_path() {
+        let doc = super::document();
+        let paths = doc["paths"].as_object().expect("paths");
+        for t in protocol::paths::templates() {
+            assert!(
+                paths.contains_key(&t),
+                "protocol::paths builds {t}, which is not served"
+            );
+        }
+        // And the builders fill the templates they name.
+        assert_eq!(protocol::paths::study(7), "/api/studies/7");
+        assert_eq!(
+            protocol::paths::worker_run(3, protocol::paths::RunAction::Checkpoint),
+            "/api/worker/runs/3/checkpoint"
+        );
+    }
 }

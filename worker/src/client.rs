@@ -5,6 +5,7 @@ use std::time::{Duration, Instant};
 
 use locomotion::metrics::EpisodeRecord;
 use locomotion::run::UpdateLog;
+use protocol::paths::{self, RunAction};
 use protocol::{
     ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, EpisodeRow, FailRequest,
     HeartbeatReply, Lease,
@@ -119,7 +120,7 @@ impl Client {
     /// Claims a run; None when nothing is queued.
     pub fn claim(&self, worker: &str) -> Result<Option<Claim>> {
         let a = self.post(
-            "/api/worker/claim",
+            paths::WORKER_CLAIM,
             &ClaimRequest {
                 worker: worker.into(),
             },
@@ -134,10 +135,10 @@ impl Client {
     fn run_call<B: Serialize, T: DeserializeOwned>(
         &self,
         run: i64,
-        action: &str,
+        action: RunAction,
         body: &B,
     ) -> Result<T> {
-        let what = format!("/api/worker/runs/{run}/{action}");
+        let what = paths::worker_run(run, action);
         let a = self.post(&what, body)?;
         Self::decode(&what, a)
     }
@@ -150,7 +151,7 @@ impl Client {
 
     /// Renews the lease.
     pub fn heartbeat(&self, run: i64, lease: &str) -> Result<HeartbeatReply> {
-        self.run_call(run, "heartbeat", &Self::lease(lease))
+        self.run_call(run, RunAction::Heartbeat, &Self::lease(lease))
     }
 
     /// Sends logged updates.
@@ -159,7 +160,7 @@ impl Client {
             lease: lease.into(),
             rows,
         };
-        self.run_call::<_, serde_json::Value>(run, "curve", &body)
+        self.run_call::<_, serde_json::Value>(run, RunAction::Curve, &body)
             .map(|_| ())
     }
 
@@ -174,13 +175,13 @@ impl Client {
             lease: lease.into(),
             rows,
         };
-        self.run_call::<_, serde_json::Value>(run, "episodes", &body)
+        self.run_call::<_, serde_json::Value>(run, RunAction::Episodes, &body)
             .map(|_| ())
     }
 
     /// Uploads the checkpoint written after `update`.
     pub fn put_checkpoint(&self, run: i64, lease: &str, update: u64, bytes: &[u8]) -> Result<()> {
-        let path = format!("/api/worker/runs/{run}/checkpoint");
+        let path = paths::worker_run(run, RunAction::Checkpoint);
         let url = format!("{}?update={update}", self.url(&path));
         let auth = format!("Bearer {}", self.token);
         let a = self.send(&path, || {
@@ -196,7 +197,7 @@ impl Client {
 
     /// Downloads the run's latest checkpoint.
     pub fn get_checkpoint(&self, run: i64, lease: &str) -> Result<Vec<u8>> {
-        let path = format!("/api/worker/runs/{run}/checkpoint");
+        let path = paths::worker_run(run, RunAction::Checkpoint);
         let url = self.url(&path);
         let auth = format!("Bearer {}", self.token);
         let a = self.send(&path, || {
@@ -214,7 +215,7 @@ impl Client {
 
     /// Marks the run succeeded.
     pub fn complete(&self, run: i64, lease: &str) -> Result<()> {
-        self.run_call::<_, serde_json::Value>(run, "complete", &Self::lease(lease))
+        self.run_call::<_, serde_json::Value>(run, RunAction::Complete, &Self::lease(lease))
             .map(|_| ())
     }
 
@@ -225,13 +226,13 @@ impl Client {
             reason: reason.into(),
             permanent,
         };
-        self.run_call::<_, serde_json::Value>(run, "fail", &body)
+        self.run_call::<_, serde_json::Value>(run, RunAction::Fail, &body)
             .map(|_| ())
     }
 
     /// Gives the run back without spending the attempt.
     pub fn release(&self, run: i64, lease: &str) -> Result<()> {
-        self.run_call::<_, serde_json::Value>(run, "release", &Self::lease(lease))
+        self.run_call::<_, serde_json::Value>(run, RunAction::Release, &Self::lease(lease))
             .map(|_| ())
     }
 }
