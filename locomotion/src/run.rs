@@ -129,6 +129,7 @@ impl RunSpec {
         c.steps_per_env = self.scale.steps_per_env;
         c.epochs = self.scale.epochs;
         c.minibatches = self.scale.minibatches;
+        c.update_shards = self.scale.update_shards;
         c.learning_rate = self.scale.learning_rate;
         c.normalize_obs = self.scale.normalize_obs;
         c.entropy_coef = self.scale.entropy_coef;

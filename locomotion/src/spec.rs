@@ -212,6 +212,10 @@ settings! {
         epochs: usize = 5,
         /// Minibatches per epoch (4).
         minibatches: usize = 4,
+        /// Shards each minibatch's gradient is computed in, in parallel on
+        /// the run's threads and summed in order (1; not in the paper). The
+        /// result depends on this number, not on the threads.
+        update_shards: usize = 1,
         /// Initial learning rate (1e-3, KL-adaptive).
         learning_rate: f64 = 1e-3,
         /// Running observation normalisation (off in the paper's G1 setup).
@@ -366,6 +370,7 @@ pub fn scale_limit(key: &str) -> u64 {
         "steps_per_env" => 4_096,
         "epochs" => 100,
         "minibatches" => 65_536,
+        "update_shards" => 256,
         "history" => 64,
         "lstm_hidden" => MAX_LAYER_WIDTH as u64,
         "eval_episodes" | "phase_episodes" | "omni_episodes" | "push_episodes" => 100_000,
@@ -431,6 +436,7 @@ impl Scale {
             ("steps_per_env", self.steps_per_env as u64, false),
             ("epochs", self.epochs as u64, false),
             ("minibatches", self.minibatches as u64, false),
+            ("update_shards", self.update_shards as u64, false),
             ("history", self.history as u64, false),
             ("checkpoint_every", self.checkpoint_every, false),
             ("lstm_hidden", self.lstm_hidden as u64, false),
@@ -465,6 +471,16 @@ impl Scale {
             return Err(bad(
                 "minibatches",
                 format!("must be at most envs × steps_per_env = {transitions}"),
+            ));
+        }
+        // Each shard needs a sample (an LSTM's: an environment, checked by
+        // the trainer).
+        if (self.minibatches as u64).saturating_mul(self.update_shards as u64) > transitions {
+            return Err(bad(
+                "update_shards",
+                format!(
+                    "minibatches × update_shards must be at most envs × steps_per_env = {transitions}"
+                ),
             ));
         }
         for (k, layers) in [

@@ -131,6 +131,7 @@ struct PpoBench {
     update_seconds: f64,
     collect_seconds: f64,
     threads: usize,
+    shards: usize,
     repeats: usize,
 }
 
@@ -145,6 +146,7 @@ pub fn ppo(
     critic_obs: usize,
     actions: usize,
     repeats: usize,
+    shards: usize,
     json: bool,
 ) -> Result<()> {
     let arch = match policy {
@@ -154,6 +156,7 @@ pub fn ppo(
     };
     let config = PpoConfig {
         steps_per_env: steps,
+        update_shards: shards,
         ..PpoConfig::paper(arch)
     };
     let mut env = Synthetic {
@@ -177,14 +180,15 @@ pub fn ppo(
         update_seconds: median(&mut learn),
         collect_seconds: median(&mut collect),
         threads: rayon::current_num_threads(),
+        shards,
         repeats: repeats.max(1),
     };
     if json {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         println!(
-            "{}: {} transitions, update {:.3} s (median of {}), {} threads",
-            out.policy, out.transitions, out.update_seconds, out.repeats, out.threads
+            "{}: {} transitions, update {:.3} s (median of {}), {} threads, {} shards",
+            out.policy, out.transitions, out.update_seconds, out.repeats, out.threads, out.shards
         );
     }
     Ok(())

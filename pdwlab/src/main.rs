@@ -415,6 +415,9 @@ enum BenchCommand {
         /// Updates to time (the median is reported).
         #[arg(long, default_value_t = 3)]
         repeats: usize,
+        /// Shards of each minibatch's gradient (`update_shards`).
+        #[arg(long, default_value_t = 1)]
+        shards: usize,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -632,16 +635,22 @@ fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -
     if threads == 0 {
         anyhow::bail!("--threads must be at least 1");
     }
-    // candle sizes its own thread pools (the one its element-wise kernels run
-    // on, and the count it hands gemm) once, on first use, from these two
-    // variables, else from the core count: without them `--threads 1` still
-    // ran candle's element-wise work on every core.
+    // candle sizes its own thread pools once, on first use, from these two
+    // variables, else from the core count (without them `--threads 1` still
+    // ran candle's element-wise work on every core): RAYON_NUM_THREADS is the
+    // split it hands gemm, which runs on the current rayon pool;
+    // CANDLE_NUM_THREADS sizes the pool its element-wise kernels run on,
+    // which we keep at one thread. That pool takes one caller at a time and
+    // its worker spins beside ours: with the update in shards on two threads
+    // (`update_shards`) it cost a fifth of the update, and the unsharded
+    // update gained nothing from it (`pdwlab bench ppo`, December 2026).
+    // Element-wise results do not depend on it.
     let n = threads.to_string();
     // SAFETY: called before any worker thread exists (the tokio runtimes and
     // rayon pools are all started inside `f`), so nothing reads the
     // environment concurrently.
     unsafe {
-        std::env::set_var("CANDLE_NUM_THREADS", &n);
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
         std::env::set_var("RAYON_NUM_THREADS", &n);
     }
     rayon::ThreadPoolBuilder::new()
@@ -705,10 +714,11 @@ fn main() -> Result<()> {
                 actions,
                 threads,
                 repeats,
+                shards,
                 json,
             } => with_threads(threads, || {
                 bench_rl::ppo(
-                    &policy, envs, steps, obs, critic_obs, actions, repeats, json,
+                    &policy, envs, steps, obs, critic_obs, actions, repeats, shards, json,
                 )
             }),
         },

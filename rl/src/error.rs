@@ -29,6 +29,9 @@ pub enum RlError {
     /// The environment failed.
     #[error("environment: {0}")]
     Env(String),
+    /// A learner thread could not be started.
+    #[error("learner thread: {0}")]
+    Thread(String),
 }
 
 impl RlError {

@@ -6,6 +6,7 @@
 
 use std::collections::VecDeque;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -57,6 +58,18 @@ pub struct PpoConfig {
     /// trains without it, as the paper does.
     #[serde(default)]
     pub symmetry: Option<SymmetryConfig>,
+    /// Shards each minibatch's loss and gradient is computed in, in
+    /// parallel on the thread pool, and summed in shard order (1: the whole
+    /// minibatch at once). The result depends on the shard count, not on
+    /// the threads that run the shards, so a run is reproducible on any
+    /// machine; more shards than threads only queue. Not in the paper: it
+    /// is how the update uses more than one core at its sizes.
+    #[serde(default = "one_shard")]
+    pub update_shards: usize,
+}
+
+fn one_shard() -> usize {
+    1
 }
 
 /// Symmetry-augmented PPO as rsl_rl ships it (Mittal et al., "Symmetry
@@ -94,6 +107,7 @@ impl PpoConfig {
             init_std: 1.0,
             normalize_obs: false,
             symmetry: None,
+            update_shards: 1,
         }
     }
 
@@ -108,6 +122,7 @@ impl PpoConfig {
         pos("steps_per_env", self.steps_per_env)?;
         pos("epochs", self.epochs)?;
         pos("minibatches", self.minibatches)?;
+        pos("update_shards", self.update_shards)?;
         if let Some(sym) = &self.symmetry {
             if self.arch.is_recurrent() {
                 return Err(RlError::invalid(
@@ -138,6 +153,21 @@ impl PpoConfig {
                     } else {
                         "samples"
                     }
+                ),
+            ));
+        }
+        if self.update_shards > batch / self.minibatches {
+            return Err(RlError::invalid(
+                "update_shards",
+                format!(
+                    "{} shards need at least that many {} per minibatch, got {}",
+                    self.update_shards,
+                    if self.arch.is_recurrent() {
+                        "environments"
+                    } else {
+                        "samples"
+                    },
+                    batch / self.minibatches
                 ),
             ));
         }
@@ -212,6 +242,63 @@ struct MirroredBatch {
     obs: Tensor,
     critic_obs: Tensor,
     actions: Tensor,
+}
+
+/// `f(0)`, …, `f(n − 1)`, run as many at a time as the current rayon pool
+/// has threads, each thread in a one-thread pool of its own: a shard's
+/// matrix products then run whole on its thread instead of splitting
+/// across threads that are busy with the other shards (measured: that
+/// split costs more than it gains). Results in index order.
+fn on_threads<R: Send>(n: usize, f: impl Fn(usize) -> R + Sync) -> Result<Vec<R>> {
+    let threads = rayon::current_num_threads().clamp(1, n.max(1));
+    let f = &f;
+    let mut done: Vec<(usize, R)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|t| {
+                scope.spawn(move || -> Result<Vec<(usize, R)>> {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .build()
+                        .map_err(|e| RlError::Thread(e.to_string()))?;
+                    Ok(pool.install(|| (t..n).step_by(threads).map(|i| (i, f(i))).collect()))
+                })
+            })
+            .collect();
+        let mut all = Vec::with_capacity(n);
+        for w in workers {
+            match w.join() {
+                Ok(part) => all.extend(part?),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+        Ok::<_, RlError>(all)
+    })?;
+    done.sort_by_key(|(i, _)| *i);
+    Ok(done.into_iter().map(|(_, r)| r).collect())
+}
+
+/// A minibatch's loss terms as numbers (its shards' weighted means).
+#[derive(Clone, Copy, Debug)]
+struct LossParts {
+    surrogate: f64,
+    value: f64,
+    entropy: f64,
+    kl: f64,
+    clip_fraction: f64,
+    mirror: f64,
+}
+
+impl LossParts {
+    fn of(l: &Loss) -> Self {
+        LossParts {
+            surrogate: l.surrogate,
+            value: l.value,
+            entropy: l.entropy,
+            kl: l.kl,
+            clip_fraction: l.clip_fraction,
+            mirror: l.mirror,
+        }
+    }
 }
 
 /// The loss of one minibatch and its parts.
@@ -625,10 +712,36 @@ impl Trainer {
     /// Splits a rollout into this epoch's minibatches (a fresh permutation
     /// of samples for an MLP; whole environment trajectories for an LSTM).
     pub fn minibatches(&mut self, r: &Rollout) -> Result<Vec<Minibatch>> {
-        let [n, od, cd, ad] = self.dims;
+        let groups = self.minibatch_groups(r);
+        groups.iter().map(|g| self.minibatch(r, g)).collect()
+    }
+
+    /// This epoch's minibatches, each as its [`PpoConfig::update_shards`]
+    /// shards (contiguous parts of its samples, or of its environments for
+    /// an LSTM) with the share of the minibatch each holds. One shard is
+    /// the minibatch itself.
+    fn sharded_minibatches(&mut self, r: &Rollout) -> Vec<Vec<(Vec<usize>, f64)>> {
+        let shards = self.config.update_shards;
+        self.minibatch_groups(r)
+            .into_iter()
+            .map(|g| {
+                (0..shards)
+                    .map(|s| {
+                        let part = g[s * g.len() / shards..(s + 1) * g.len() / shards].to_vec();
+                        let share = part.len() as f64 / g.len() as f64;
+                        (part, share)
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The samples of each of this epoch's minibatches (environments, for
+    /// an LSTM): a fresh draw of the trainer's rng for an MLP.
+    fn minibatch_groups(&mut self, r: &Rollout) -> Vec<Vec<usize>> {
+        let n = self.dims[0];
         let m = self.config.minibatches;
-        let recurrent = self.config.arch.is_recurrent();
-        let groups: Vec<Vec<usize>> = if recurrent {
+        if self.config.arch.is_recurrent() {
             let per = n / m;
             (0..m)
                 .map(|j| (j * per..if j + 1 == m { n } else { (j + 1) * per }).collect())
@@ -640,80 +753,82 @@ impl Trainer {
             (0..m)
                 .map(|j| idx[j * per..if j + 1 == m { idx.len() } else { (j + 1) * per }].to_vec())
                 .collect()
-        };
+        }
+    }
+
+    /// The minibatch of the samples `g` of `r` (its environments, for an LSTM).
+    fn minibatch(&self, r: &Rollout, g: &[usize]) -> Result<Minibatch> {
+        let [n, od, cd, ad] = self.dims;
+        let recurrent = self.config.arch.is_recurrent();
         let gather = |src: &[f32], dim: usize, rows: &[usize]| -> Vec<f32> {
             rows.iter()
                 .flat_map(|&k| src[k * dim..(k + 1) * dim].iter().copied())
                 .collect()
         };
-        let mut out = Vec::with_capacity(m);
-        for g in groups {
-            // For an LSTM: rows t · B + b for every t, envs b of the group (time-major).
-            let rows: Vec<usize> = if recurrent {
-                (0..r.steps)
-                    .flat_map(|t| g.iter().map(move |&b| t * n + b))
-                    .collect()
+        // For an LSTM: rows t · B + b for every t, envs b of the group (time-major).
+        let rows: Vec<usize> = if recurrent {
+            (0..r.steps)
+                .flat_map(|t| g.iter().map(move |&b| t * n + b))
+                .collect()
+        } else {
+            g.to_vec()
+        };
+        let k = rows.len();
+        let (dt, dev) = (self.dtype, &self.device);
+        let seq = |v: Vec<f32>, d: usize| -> Result<Tensor> {
+            if recurrent {
+                tensor(&v, &[r.steps, g.len(), d], dt, dev)
             } else {
-                g.clone()
-            };
-            let k = rows.len();
-            let (dt, dev) = (self.dtype, &self.device);
-            let seq = |v: Vec<f32>, d: usize| -> Result<Tensor> {
-                if recurrent {
-                    tensor(&v, &[r.steps, g.len(), d], dt, dev)
-                } else {
-                    tensor(&v, &[k, d], dt, dev)
-                }
-            };
-            let idx = Tensor::from_vec(
-                g.iter().map(|&b| b as u32).collect::<Vec<_>>(),
-                g.len(),
-                dev,
-            )?;
-            let (obs, critic_obs, actions) = (
-                gather(&r.obs, od, &rows),
-                gather(&r.critic_obs, cd, &rows),
-                gather(&r.actions, ad, &rows),
-            );
-            // Symmetry is feed-forward only (validated), so rows are samples.
-            let mirrored = match &self.mirror {
-                Some(m) => Some(MirroredBatch {
-                    obs: tensor(&m.obs.apply_rows(&obs), &[k, od], dt, dev)?,
-                    critic_obs: tensor(&m.critic_obs.apply_rows(&critic_obs), &[k, cd], dt, dev)?,
-                    actions: tensor(&m.actions.apply_rows(&actions), &[k, ad], dt, dev)?,
-                }),
-                None => None,
-            };
-            out.push(Minibatch {
-                obs: seq(obs, od)?,
-                critic_obs: seq(critic_obs, cd)?,
-                actions: tensor(&actions, &[k, ad], dt, dev)?,
-                old_log_probs: tensor(&gather(&r.log_probs, 1, &rows), &[k], dt, dev)?,
-                old_mu: tensor(&gather(&r.mu, ad, &rows), &[k, ad], dt, dev)?,
-                old_sigma: tensor(&r.sigma, &[ad], dt, dev)?,
-                old_values: tensor(&gather(&r.values, 1, &rows), &[k], dt, dev)?,
-                returns: tensor(&gather(&r.returns, 1, &rows), &[k], dt, dev)?,
-                advantages: tensor(&gather(&r.advantages, 1, &rows), &[k], dt, dev)?,
-                keep: if recurrent {
-                    Some(tensor(
-                        &gather(&r.keep, 1, &rows),
-                        &[r.steps, g.len()],
-                        dt,
-                        dev,
-                    )?)
-                } else {
-                    None
-                },
-                actor_state: r.actor_state.as_ref().map(|s| s.select(&idx)).transpose()?,
-                critic_state: r
-                    .critic_state
-                    .as_ref()
-                    .map(|s| s.select(&idx))
-                    .transpose()?,
-                mirrored,
-            });
-        }
-        Ok(out)
+                tensor(&v, &[k, d], dt, dev)
+            }
+        };
+        let idx = Tensor::from_vec(
+            g.iter().map(|&b| b as u32).collect::<Vec<_>>(),
+            g.len(),
+            dev,
+        )?;
+        let (obs, critic_obs, actions) = (
+            gather(&r.obs, od, &rows),
+            gather(&r.critic_obs, cd, &rows),
+            gather(&r.actions, ad, &rows),
+        );
+        // Symmetry is feed-forward only (validated), so rows are samples.
+        let mirrored = match &self.mirror {
+            Some(m) => Some(MirroredBatch {
+                obs: tensor(&m.obs.apply_rows(&obs), &[k, od], dt, dev)?,
+                critic_obs: tensor(&m.critic_obs.apply_rows(&critic_obs), &[k, cd], dt, dev)?,
+                actions: tensor(&m.actions.apply_rows(&actions), &[k, ad], dt, dev)?,
+            }),
+            None => None,
+        };
+        Ok(Minibatch {
+            obs: seq(obs, od)?,
+            critic_obs: seq(critic_obs, cd)?,
+            actions: tensor(&actions, &[k, ad], dt, dev)?,
+            old_log_probs: tensor(&gather(&r.log_probs, 1, &rows), &[k], dt, dev)?,
+            old_mu: tensor(&gather(&r.mu, ad, &rows), &[k, ad], dt, dev)?,
+            old_sigma: tensor(&r.sigma, &[ad], dt, dev)?,
+            old_values: tensor(&gather(&r.values, 1, &rows), &[k], dt, dev)?,
+            returns: tensor(&gather(&r.returns, 1, &rows), &[k], dt, dev)?,
+            advantages: tensor(&gather(&r.advantages, 1, &rows), &[k], dt, dev)?,
+            keep: if recurrent {
+                Some(tensor(
+                    &gather(&r.keep, 1, &rows),
+                    &[r.steps, g.len()],
+                    dt,
+                    dev,
+                )?)
+            } else {
+                None
+            },
+            actor_state: r.actor_state.as_ref().map(|s| s.select(&idx)).transpose()?,
+            critic_state: r
+                .critic_state
+                .as_ref()
+                .map(|s| s.select(&idx))
+                .transpose()?,
+            mirrored,
+        })
     }
 
     /// The PPO loss of a minibatch under the current parameters.
@@ -853,6 +968,75 @@ impl Trainer {
         })
     }
 
+    /// The loss of one minibatch and its gradient, from its shards: each
+    /// shard's loss, weighted by its share, is differentiated on the thread
+    /// pool, and the gradients are summed in shard order (so the sum does
+    /// not depend on which thread ran which shard). The loss is refused if
+    /// it is not finite.
+    fn loss_and_gradient(
+        &self,
+        r: &Rollout,
+        shards: &[(Vec<usize>, f64)],
+    ) -> Result<(LossParts, GradStore)> {
+        let non_finite = || RlError::NonFinite {
+            update: self.update,
+            what: "loss",
+        };
+        if let [(samples, _)] = shards {
+            // One shard: the minibatch's own loss and gradient, unweighted.
+            let loss = self.loss(&self.minibatch(r, samples)?)?;
+            if !scalar(&loss.total)?.is_finite() {
+                return Err(non_finite());
+            }
+            let grads = loss.total.backward()?;
+            return Ok((LossParts::of(&loss), grads));
+        }
+        let parts: Vec<(Loss, GradStore)> = on_threads(shards.len(), |i| {
+            // Each shard gathers its own samples, on its thread.
+            let (samples, w) = &shards[i];
+            let loss = self.loss(&self.minibatch(r, samples)?)?;
+            if !scalar(&loss.total)?.is_finite() {
+                return Err(non_finite());
+            }
+            let grads = loss.total.affine(*w, 0.0)?.backward()?;
+            Ok((loss, grads))
+        })?
+        .into_iter()
+        .collect::<Result<_>>()?;
+        let mut grads = GradStore::default();
+        for p in &self.params {
+            let var = p.var.as_tensor();
+            let mut sum: Option<Tensor> = None;
+            for (_, g) in &parts {
+                if let Some(g) = g.get(var) {
+                    sum = Some(match sum {
+                        Some(s) => s.add(g)?,
+                        None => g.clone(),
+                    });
+                }
+            }
+            if let Some(sum) = sum {
+                grads.insert(var, sum);
+            }
+        }
+        let weighted = |f: fn(&Loss) -> f64| -> f64 {
+            parts
+                .iter()
+                .zip(shards)
+                .map(|((l, _), (_, w))| w * f(l))
+                .sum()
+        };
+        let loss = LossParts {
+            surrogate: weighted(|l| l.surrogate),
+            value: weighted(|l| l.value),
+            entropy: weighted(|l| l.entropy),
+            kl: weighted(|l| l.kl),
+            clip_fraction: weighted(|l| l.clip_fraction),
+            mirror: weighted(|l| l.mirror),
+        };
+        Ok((loss, grads))
+    }
+
     /// One PPO update: collect a rollout from `env`, then learn from it.
     pub fn update(&mut self, env: &mut dyn VecEnv) -> Result<UpdateStats> {
         let t0 = std::time::Instant::now();
@@ -866,14 +1050,8 @@ impl Trainer {
         };
         let mut count = 0.0;
         for _ in 0..self.config.epochs {
-            for mb in self.minibatches(&rollout)? {
-                let loss = self.loss(&mb)?;
-                if !scalar(&loss.total)?.is_finite() {
-                    return Err(RlError::NonFinite {
-                        update: self.update,
-                        what: "loss",
-                    });
-                }
+            for shards in self.sharded_minibatches(&rollout) {
+                let (loss, grads) = self.loss_and_gradient(&rollout, &shards)?;
                 // rsl_rl's adaptive rule, checked every minibatch before the step.
                 if let Some(target) = self.config.desired_kl.map(|t| t * self.kl_scale) {
                     if loss.kl > 2.0 * target {
@@ -882,7 +1060,6 @@ impl Trainer {
                         self.adam.lr = (self.adam.lr * 1.5).min(1e-2);
                     }
                 }
-                let grads = loss.total.backward()?;
                 let norm = Adam::grad_norm(&self.params, &grads)?;
                 let scale = (self.config.max_grad_norm / (norm + 1e-6)).min(1.0);
                 self.adam.step(&self.params, &grads, scale)?;

@@ -175,6 +175,64 @@ fn a_shrinking_kl_target_settles_the_learning_rate() {
     assert!(zero[3] < plain[3], "{zero:?} against {plain:?}");
 }
 
+fn weights_f64(t: &Trainer) -> Vec<f64> {
+    t.params()
+        .iter()
+        .flat_map(|p| {
+            p.var
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f64>()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn sharded_updates_equal_the_whole_minibatch_s_and_do_not_depend_on_threads() {
+    for arch in archs() {
+        let run = |shards: usize, threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let config = PpoConfig {
+                    update_shards: shards,
+                    normalize_obs: true,
+                    ..tiny(arch.clone())
+                };
+                let mut env = Pendulum::new(6, 3, true);
+                let mut t = Trainer::new(config, &env, 5, DType::F64).unwrap();
+                let stats: Vec<f64> = (0..3).map(|_| t.update(&mut env).unwrap().kl).collect();
+                (weights_f64(&t), stats)
+            })
+        };
+        let (whole, kl_whole) = run(1, 1);
+        let (three, kl_three) = run(3, 1);
+        // The same result up to the order of the sums (f64).
+        let worst = whole
+            .iter()
+            .zip(&three)
+            .map(|(a, b)| (a - b).abs() / (1.0 + a.abs()))
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-9,
+            "{arch:?}: sharded weights differ by {worst:e}"
+        );
+        for (a, b) in kl_whole.iter().zip(&kl_three) {
+            assert!(
+                (a - b).abs() < 1e-9 * (1.0 + a.abs()),
+                "{arch:?}: kl {a} vs {b}"
+            );
+        }
+        assert_ne!(whole, three, "the shards must change the sums' order");
+        // Bit for bit the same on one thread or three: the shard count fixes it.
+        assert_eq!(run(3, 3), (three, kl_three), "{arch:?}");
+    }
+}
+
 #[test]
 fn bad_settings_name_the_field() {
     let env = Pendulum::new(2, 0, true);
@@ -211,6 +269,23 @@ fn bad_settings_name_the_field() {
         .unwrap()
         .to_string();
     assert!(err.contains("gamma"), "{err}");
+    // Each shard of an LSTM minibatch needs an environment of its own.
+    let config = PpoConfig {
+        minibatches: 1,
+        update_shards: 3,
+        ..tiny(Arch::Lstm {
+            hidden: 4,
+            head: vec![],
+        })
+    };
+    let err = Trainer::new(config, &env, 0, DType::F32)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("update_shards") && err.contains("environments"),
+        "{err}"
+    );
     assert_eq!(env.num_envs(), 2);
 }
 
