@@ -285,12 +285,188 @@ function plot(curve, key, label) {
   return el("figure", {}, svg);
 }
 
+// The stride viewer: one recorded evaluation episode (GET
+// /api/runs/ID/gait, a locomotion::gait::GaitTrace) drawn as a side view
+// (x–z: the stick figure of the robot's points, joint to joint) and, for
+// runs with omnidirectional commands, a top view (x–y); play/pause, speed, a
+// time slider, the feet in contact filled, the ground tilted by the trace's
+// gravity tilt, and the per-joint power over the current stride. A viewer
+// node is kept per (run, protocol, speed), so that the page's 2 s refresh
+// moves it instead of restarting it.
+const gaitViewers = new Map();
+
+function gaitViewer(runId, info, omni) {
+  const key = `${runId}|${info.protocol}|${info.speed}`;
+  if (gaitViewers.has(key)) return gaitViewers.get(key);
+  const W = 480;
+  const side = el("canvas", { width: W, height: 220, class: "gait-side" });
+  const top = el("canvas", { width: W, height: 160, class: "gait-top" });
+  top.hidden = !omni;
+  const slider = el("input", { type: "range", min: 0, max: 0, value: 0, step: 1, class: "gait-slider" });
+  const play = el("button", { class: "gait-play" }, "play");
+  const rate = el("select", { class: "gait-rate" }, ...[0.25, 0.5, 1, 2].map((v) => el("option", v === 1 ? { value: v, selected: "" } : { value: v }, `${v}×`)));
+  const clock = el("span", { class: "gait-time" }, "loading…");
+  const power = el("div", { class: "gait-power" });
+  const speed = Number(info.speed) ? `${info.speed} m/s` : "drawn commands";
+  const node = el(
+    "div",
+    { class: "gait", "data-protocol": info.protocol, "data-speed": info.speed, "data-frame": "0" },
+    el("h4", {}, `${info.protocol}, ${speed}: first episode, ${info.frames} control steps${info.fell ? ", fell" : ""}`),
+    el("div", { class: "gait-views" }, el("div", {}, side, top), power),
+    el("div", { class: "gait-controls" }, play, rate, slider, clock),
+  );
+  gaitViewers.set(key, node);
+  const st = { trace: null, frame: 0, playing: false, last: null, carry: 0 };
+  const leftOf = (name) => /left/i.test(name);
+  const rightOf = (name) => /right/i.test(name);
+
+  // The stride holding frame i: from the left foot's touchdown at or before
+  // it to its next touchdown (the whole episode without touchdowns).
+  function stride(i) {
+    const f = st.trace.frames;
+    const down = (k) => k > 0 && f[k].contact[0] && !f[k - 1].contact[0];
+    let a = i;
+    while (a > 0 && !down(a)) a--;
+    let b = i + 1;
+    while (b < f.length - 1 && !down(b)) b++;
+    return [a, b];
+  }
+
+  function drawView(canvas, frame, axes) {
+    const t = st.trace;
+    const ctx = canvas.getContext("2d");
+    const [w, h] = [canvas.width, canvas.height];
+    ctx.clearRect(0, 0, w, h);
+    const root = frame.pos[0];
+    const span = axes === "xz" ? 3.0 : 3.0;
+    const k = w / span;
+    const cx = w / 2;
+    const groundY = axes === "xz" ? h - 30 : h / 2;
+    const X = (p) => cx + (p[0] - root[0]) * k;
+    const Y = (p) => (axes === "xz" ? groundY - p[2] * k : groundY - (p[1] - root[1]) * k);
+    if (axes === "xz") {
+      // The ground, tilted by the gravity field's angle, and metre ticks.
+      const tilt = ((t.tilt_deg || 0) * Math.PI) / 180;
+      ctx.strokeStyle = "#888";
+      ctx.beginPath();
+      ctx.moveTo(0, groundY + cx * Math.tan(tilt));
+      ctx.lineTo(w, groundY - cx * Math.tan(tilt));
+      ctx.stroke();
+      for (let m = Math.floor(root[0] - span / 2); m <= root[0] + span / 2; m++) {
+        ctx.fillStyle = "#888";
+        ctx.fillText(`${m} m`, X([m, 0, 0]) + 2, groundY + 12);
+        ctx.fillRect(X([m, 0, 0]), groundY, 1, 4);
+      }
+    }
+    t.parents.forEach((p, b) => {
+      if (p === null || p === undefined) return;
+      const name = t.points[b];
+      ctx.strokeStyle = leftOf(name) ? "#2a6fdb" : rightOf(name) ? "#d9534f" : "#333";
+      ctx.lineWidth = 3;
+      ctx.beginPath();
+      ctx.moveTo(X(frame.pos[p]), Y(frame.pos[p]));
+      ctx.lineTo(X(frame.pos[b]), Y(frame.pos[b]));
+      ctx.stroke();
+    });
+    t.feet.forEach((b, j) => {
+      const p = frame.pos[b];
+      ctx.beginPath();
+      ctx.arc(X(p), Y(p), 5, 0, 2 * Math.PI);
+      ctx.strokeStyle = j === 0 ? "#2a6fdb" : "#d9534f";
+      ctx.lineWidth = 2;
+      ctx.stroke();
+      if (frame.contact[j]) {
+        ctx.fillStyle = ctx.strokeStyle;
+        ctx.fill();
+      }
+    });
+  }
+
+  function drawPower(i) {
+    const t = st.trace;
+    const [a, b] = stride(i);
+    const n = Math.max(1, b - a);
+    const pos = t.joints.map(() => 0);
+    const neg = t.joints.map(() => 0);
+    for (let k = a; k < b; k++) {
+      t.frames[k].power.forEach((p, j) => {
+        if (p > 0) pos[j] += p / n;
+        else neg[j] -= p / n;
+      });
+    }
+    const most = Math.max(1, ...pos, ...neg);
+    const rows = t.joints.map((name, j) =>
+      el(
+        "div",
+        { class: "gait-bar" },
+        el("span", { class: "gait-joint" }, name.replace(/_joint$/, "")),
+        el("span", { class: "gait-neg", style: `width:${(60 * neg[j]) / most}px`, title: `${num(neg[j], 1)} W` }),
+        el("span", { class: "gait-pos", style: `width:${(60 * pos[j]) / most}px`, title: `${num(pos[j], 1)} W` }),
+        el("span", {}, `+${num(pos[j], 0)} / −${num(neg[j], 0)} W`),
+      ),
+    );
+    power.replaceChildren(el("div", { class: "gait-stride" }, `mean joint power, stride ${num(a * t.dt, 2)}–${num(b * t.dt, 2)} s (positive | negative)`), ...rows);
+  }
+
+  function show(i) {
+    const t = st.trace;
+    st.frame = Math.max(0, Math.min(t.frames.length - 1, i));
+    const f = t.frames[st.frame];
+    drawView(side, f, "xz");
+    if (!top.hidden) drawView(top, f, "xy");
+    slider.value = st.frame;
+    node.dataset.frame = String(st.frame);
+    node.dataset.contact = f.contact.map((c) => (c ? 1 : 0)).join(",");
+    clock.textContent = `t = ${num(f.t, 2)} s, v* = ${num(f.command[0], 2)} m/s, v = ${num(f.velocity[0], 2)} m/s`;
+    drawPower(st.frame);
+  }
+
+  function tick(now) {
+    if (!node.isConnected && st.last !== null) {
+      st.playing = false;
+    }
+    if (st.playing) {
+      if (st.last !== null) {
+        st.carry += ((now - st.last) / 1000) * Number(rate.value) / st.trace.dt;
+        const step = Math.floor(st.carry);
+        st.carry -= step;
+        if (step > 0) show(st.frame + step >= st.trace.frames.length ? 0 : st.frame + step);
+      }
+      st.last = now;
+      requestAnimationFrame(tick);
+    } else {
+      st.last = null;
+    }
+  }
+
+  play.addEventListener("click", () => {
+    if (!st.trace) return;
+    st.playing = !st.playing;
+    play.textContent = st.playing ? "pause" : "play";
+    if (st.playing) requestAnimationFrame(tick);
+  });
+  slider.addEventListener("input", () => st.trace && show(Number(slider.value)));
+  api(`/api/runs/${runId}/gait?protocol=${encodeURIComponent(info.protocol)}&speed=${info.speed}`)
+    .then((trace) => {
+      st.trace = trace;
+      slider.max = trace.frames.length - 1;
+      node.dataset.frames = String(trace.frames.length);
+      show(0);
+    })
+    .catch((e) => {
+      clock.textContent = `trace not loaded: ${e.message}`;
+    });
+  return node;
+}
+
 async function viewRun(root, id) {
-  const [run, curve, episodes] = await Promise.all([
+  const [run, curve, episodes, gaits] = await Promise.all([
     api(`/api/runs/${id}`),
     api(`/api/runs/${id}/curve`),
     api(`/api/runs/${id}/episodes`),
+    api(`/api/runs/${id}/gaits`),
   ]);
+  const omni = episodes.some((e) => e.protocol === "omni_random");
   // One row per protocol and commanded speed.
   const groups = new Map();
   for (const e of episodes) {
@@ -348,6 +524,10 @@ async function viewRun(root, id) {
       el("thead", {}, el("tr", {}, ...["Protocol", "v* [m/s]", "Episodes", "Survival", "|v − v*|", "Speed", "CoT", "CoT+", "CoT−", "Symmetry", "Episodes with strides"].map((h) => el("th", {}, h)))),
       el("tbody", {}, ...evalRows),
     ),
+    el("h3", {}, "Gait"),
+    gaits.length
+      ? el("div", { id: "gaits" }, ...gaits.map((g) => gaitViewer(id, g, omni)))
+      : el("p", {}, "No recorded episodes (the scale key gait_trace is off, or the run is not evaluated yet)."),
   );
 }
 

@@ -8,7 +8,8 @@
 //! trains and evaluates one (condition, seed, scale) ([`run`]); the
 //! left–right mirror of observations and actions ([`symmetry`]); what the
 //! robot side needs with an exported policy ([`deploy`]); hardware traversal
-//! logs and the distance they covered, recovered from onboard sensing ([`hardware`]).
+//! logs and the distance they covered, recovered from onboard sensing ([`hardware`]);
+//! one evaluation episode's poses for looking at the gait ([`gait`]).
 //!
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
@@ -19,6 +20,7 @@ pub mod curriculum;
 pub mod deploy;
 pub mod episode;
 pub mod error;
+pub mod gait;
 pub mod hardware;
 pub mod metrics;
 pub mod reward;

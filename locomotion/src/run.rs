@@ -23,6 +23,7 @@ use crate::amp;
 use crate::command::{self, CommandContext};
 use crate::curriculum::Schedule;
 use crate::error::{LocoError, Result};
+use crate::gait::GaitTrace;
 use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
 use crate::stride::{PhaseBins, PhaseMetrics};
 use crate::task::{
@@ -662,6 +663,10 @@ pub struct EvalReport {
     pub phase: Option<PhaseMetrics>,
     /// Every episode.
     pub records: Vec<EpisodeSummary>,
+    /// Environment 0's first episode, pose by pose, when asked for (not
+    /// part of the report's JSON: it is written and uploaded on its own).
+    #[serde(skip)]
+    pub gait: Option<GaitTrace>,
 }
 
 /// The environments and the policy of an evaluation rollout of the run in
@@ -714,7 +719,9 @@ pub(crate) fn evaluation_setup(
 
 /// Evaluates the latest checkpoint of run `dir` under `protocol` over
 /// `episodes` episodes (one per environment), guidance off, recording each
-/// episode's strides (App. C).
+/// episode's strides (App. C). `trace` gets environment 0's first episode as
+/// CSV rows; with `gait`, the report holds that episode's poses
+/// ([`EvalReport::gait`]).
 pub fn evaluate(
     dir: &Path,
     protocol: Protocol,
@@ -722,6 +729,7 @@ pub fn evaluate(
     threads: usize,
     seed: u64,
     trace: Option<&mut dyn Write>,
+    gait: bool,
 ) -> Result<EvalReport> {
     let mut trace = trace;
     let rd = RunDir::new(dir);
@@ -760,6 +768,15 @@ pub fn evaluate(
     let mut records: Vec<Option<EpisodeSummary>> = vec![None; episodes];
     let mut obs = env.observe().0;
     let limit = env.episode_steps() as usize + 1;
+    let mut poses = gait.then(|| {
+        GaitTrace::start(
+            &env,
+            0,
+            &spec.scale.robot,
+            protocol.name(),
+            protocol.speed(),
+        )
+    });
     if let Some(w) = trace.as_mut() {
         writeln!(
             w,
@@ -791,9 +808,21 @@ pub fn evaluate(
             )
             .map_err(|e| io(Path::new("trace"), e))?;
         }
+        if let Some(p) = poses.as_mut()
+            && records[0].is_none()
+            && !out.ended()[0]
+        {
+            // The step that ends the episode already holds the reset pose.
+            p.record(&env, 0)?;
+        }
         for e in env.take_finished() {
             let i = e.env;
             if records[i].is_none() {
+                if i == 0
+                    && let Some(p) = poses.as_mut()
+                {
+                    p.fell = e.terminated;
+                }
                 records[i] = Some(e);
             }
         }
@@ -853,5 +882,6 @@ pub fn evaluate(
             pooled.profile(&pooled.populated()).map(|p| p.metrics())
         },
         records,
+        gait: poses,
     })
 }

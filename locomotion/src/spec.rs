@@ -267,6 +267,10 @@ settings! {
         omni_episodes: usize = 2000,
         /// Push-recovery episodes at 1.0 m/s (the paper gives no count); 0 skips it.
         push_episodes: usize = 50,
+        /// The worker records the first episode of each evaluation protocol
+        /// pose by pose (`locomotion::gait`) and uploads it for the
+        /// dashboard's stride viewer (on; off at `smoke`). Not in the paper.
+        gait_trace: bool = true,
         /// AMP reference clips on the worker: a CSV file or a directory of
         /// them (30 fps; root position, quaternion x y z w, the
         /// description's joint angles), or "synthetic" for the built-in

@@ -462,7 +462,7 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     let e = run::train(&smoke_spec(43, &[]), &a, 1, |_, _| {}, &|| false).unwrap_err();
     assert!(e.to_string().contains("different run"), "{e}");
     // Evaluation under nominal dynamics returns one record per episode.
-    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 3, 1, 0, None).unwrap();
+    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 3, 1, 0, None, false).unwrap();
     assert_eq!(r.episodes, 3);
     assert!((0.0..=1.0).contains(&r.survival));
     assert!(r.tracking_error.is_finite() && r.records.iter().all(|e| e.steps > 0));
@@ -565,12 +565,12 @@ fn an_amp_run_trains_its_discriminator_checkpoints_it_and_resumes() {
         .to_string();
     assert!(e.contains("missing tensor `amp.w0.param`"), "{e}");
     // Evaluation needs no clips: it runs under the task alone.
-    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None).unwrap();
+    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, false).unwrap();
     assert_eq!(r.episodes, 2);
     // One fixed omnidirectional command (the walking check): every episode
     // holds it, and the yaw-rate error is measured against its yaw rate.
     let turn = [0.5, 0.0, 0.5];
-    let r = run::evaluate(&a, run::Protocol::Command(turn), 2, 1, 0, None).unwrap();
+    let r = run::evaluate(&a, run::Protocol::Command(turn), 2, 1, 0, None, false).unwrap();
     assert!(r.records.iter().all(|e| e.command == turn));
     assert!(r.tracking_error_yaw > 0.0 && r.tracking_error_yaw.is_finite());
     // The checkpoint reads as one, of the update it was written after.
@@ -729,4 +729,77 @@ fn a_study_names_its_tilts_factors_full_method_and_tilt_pairs() {
     );
     // Ours is the full method there too (tilt, band and positive-work penalty).
     assert_eq!(omni.full_method(), Some("ours"));
+}
+
+#[test]
+fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
+    use locomotion::gait::GaitTrace;
+    // The planar engine (g1_sagittal) and rapier (g1_12dof): the trace's
+    // forward kinematics from the base pose and joint angles against the
+    // simulator's own foot bodies.
+    for robot in ["g1_sagittal", "g1_12dof"] {
+        let r = Robot::by_name(robot).unwrap();
+        let mut env =
+            LocomotionEnv::new(&r, &Condition::default(), opts(1, Some([1.0, 0.0, 0.0]))).unwrap();
+        let mut trace = GaitTrace::start(&env, 0, robot, "fixed_speed", 1.0);
+        let n = env.action_dim();
+        for step in 0..40 {
+            let a: Vec<f32> = (0..n)
+                .map(|j| (0.3 * ((step as f32) * 0.2 + j as f32).sin()).clamp(-1.0, 1.0))
+                .collect();
+            let out = env.step(&a).unwrap();
+            if out.ended()[0] {
+                break;
+            }
+            trace.record(&env, 0).unwrap();
+            let frame = trace.frames.last().unwrap();
+            for (j, want) in env.sim().env(0).foot_positions().iter().enumerate() {
+                let got = frame.pos[trace.feet[j]];
+                for k in 0..3 {
+                    assert!(
+                        (got[k] - want[k]).abs() < 2e-3,
+                        "{robot} step {step} foot {j}: {got:?} against {want:?}"
+                    );
+                }
+            }
+            assert_eq!(frame.contact, env.sim().env(0).frame().foot_contact);
+        }
+        assert!(trace.frames.len() > 10, "{robot}: {}", trace.frames.len());
+        assert_eq!(trace.points.len(), trace.parents.len());
+        assert!(
+            trace.points.iter().any(|p| p == "torso_link"),
+            "{robot}: {:?}",
+            trace.points
+        );
+        assert_eq!(trace.frames[0].power.len(), n);
+        assert!((trace.dt - 0.02).abs() < 1e-9 && trace.tilt_deg.abs() < 1e-6);
+        trace.validate().unwrap();
+        // What an upload could get wrong is refused, naming the part.
+        let mut bad = trace.clone();
+        bad.frames[3].pos.pop();
+        assert!(bad.validate().unwrap_err().starts_with("frames[3].pos"));
+        let mut bad = trace.clone();
+        bad.parents[1] = Some(999);
+        assert!(bad.validate().unwrap_err().starts_with("parents"));
+        let mut bad = trace.clone();
+        bad.frames[0].power[0] = f32::NAN;
+        assert!(bad.validate().unwrap_err().contains("not finite"));
+    }
+    // An evaluation asked for it records environment 0's first episode to
+    // its end, and only then.
+    let dir = tmp("gait");
+    run::train(&smoke_spec(42, &[]), &dir, 1, |_, _| {}, &|| false).unwrap();
+    let r = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, true).unwrap();
+    let g = r.gait.expect("a trace");
+    let steps = r.records[0].steps as usize;
+    assert!(
+        g.frames.len() + 1 == steps || g.frames.len() == steps,
+        "{} frames for {steps} steps",
+        g.frames.len()
+    );
+    assert_eq!(g.fell, r.records[0].terminated);
+    assert_eq!((g.protocol.as_str(), g.speed), ("fixed_speed", 1.0));
+    let none = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, false).unwrap();
+    assert!(none.gait.is_none());
+    let _ = std::fs::remove_dir_all(dir);
 }

@@ -113,6 +113,11 @@ enum Command {
         /// Write environment 0's first episode, one CSV row per control step.
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// Write environment 0's first episode pose by pose as JSON (every
+        /// body's position, foot contacts, joint power: what the dashboard's
+        /// stride viewer plays).
+        #[arg(long, value_name = "OUT.json")]
+        gait: Option<PathBuf>,
         /// Also write each episode of the fixed-speed protocol as a hardware
         /// traversal log (`DIR/episode-NNN.csv`, with the true position),
         /// for `pdwlab hardware recover`.
@@ -755,6 +760,7 @@ fn main() -> Result<()> {
             threads,
             json,
             trace,
+            gait,
             log_hardware_format,
         } => with_threads(threads, || {
             if let Some(out) = &log_hardware_format {
@@ -780,7 +786,10 @@ fn main() -> Result<()> {
                 threads,
                 seed,
                 json,
-                trace.as_deref(),
+                run_cmd::EvalFiles {
+                    trace: trace.as_deref(),
+                    gait: gait.as_deref(),
+                },
             )
         }),
         Command::Stats { command } => match command {

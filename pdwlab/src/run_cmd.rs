@@ -94,6 +94,7 @@ pub fn omni_check(
             threads,
             seed,
             None,
+            false,
         )
         .with_context(|| format!("evaluating {} under `{name}`", dir.display()))?;
         let n = r.records.len().max(1) as f64;
@@ -144,6 +145,14 @@ pub fn omni_check(
     Ok(())
 }
 
+/// Files an evaluation writes besides its summary.
+pub struct EvalFiles<'a> {
+    /// Environment 0's first episode as CSV rows (`--trace`).
+    pub trace: Option<&'a Path>,
+    /// The same episode's poses as JSON (`--gait`).
+    pub gait: Option<&'a Path>,
+}
+
 /// Evaluates a run at one forward speed and prints the summary.
 pub fn eval(
     dir: &Path,
@@ -152,8 +161,9 @@ pub fn eval(
     threads: usize,
     seed: u64,
     json: bool,
-    trace: Option<&Path>,
+    files: EvalFiles,
 ) -> Result<()> {
+    let EvalFiles { trace, gait } = files;
     let mut file = match trace {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
@@ -167,8 +177,19 @@ pub fn eval(
         threads,
         seed,
         file.as_mut().map(|f| f as &mut dyn std::io::Write),
+        gait.is_some(),
     )
     .with_context(|| format!("evaluating {}", dir.display()))?;
+    if let (Some(path), Some(trace)) = (gait, &r.gait) {
+        let text = serde_json::to_vec(trace)?;
+        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
+        tracing::info!(
+            "{}: {} frames ({} bytes)",
+            path.display(),
+            trace.frames.len(),
+            text.len()
+        );
+    }
     if json {
         let v = serde_json::json!({
             "survival": r.survival,

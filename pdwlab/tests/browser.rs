@@ -62,7 +62,14 @@ fn the_dashboard_shows_progress_live_and_its_figures_and_downloads_match_the_exp
     }
     let data = temp_dir("browser");
     let s = Server::start(&data, 30, "127.0.0.1:0");
-    let study = submit(&s, &["flat", "flat-vb", "slope-vb-pw"], &[1, 2], &[]).to_string();
+    // Pose traces on (off at smoke), for the run page's stride viewer.
+    let study = submit(
+        &s,
+        &["flat", "flat-vb", "slope-vb-pw"],
+        &[1, 2],
+        &["gait_trace=true"],
+    )
+    .to_string();
     // Queued runs, then one advanced by hand through the worker API.
     node(&["progress", &s.url, &study, &s.token("worker")]);
     // Real workers finish the study.

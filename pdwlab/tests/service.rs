@@ -541,7 +541,7 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             studies.clone(),
             sub(json!({"definition": toml, "scale": "smoke", "set": ["tilt=maybe"]})),
             422,
-            "tilt",
+            "set: tilt: ",
         ),
         (
             "post",
@@ -555,7 +555,7 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             studies.clone(),
             sub(json!({"definition": "name = \"x\"\n[condition.a]\ntilt = 3", "scale": "smoke"})),
             422,
-            "definition",
+            "definition: title: is missing",
         ),
         (
             "post",
@@ -627,6 +627,37 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             "this lease was never issued for it",
         ),
         (
+            "put",
+            format!("{}/api/worker/runs/{run}/gait", s.url),
+            b"{}".to_vec(),
+            422,
+            "x-pdwlab-lease: missing",
+        ),
+        (
+            "get",
+            format!("{}/api/runs/{run}/gait", s.url),
+            Vec::new(),
+            422,
+            "protocol: missing",
+        ),
+        (
+            "get",
+            format!(
+                "{}/api/runs/{run}/gait?protocol=fixed_speed&speed=fast",
+                s.url
+            ),
+            Vec::new(),
+            422,
+            "speed: `fast` is not a number",
+        ),
+        (
+            "get",
+            format!("{}/api/runs/{run}/gait?protocol=fixed_speed&speed=1", s.url),
+            Vec::new(),
+            404,
+            "gait trace of run",
+        ),
+        (
             "get",
             format!("{}/api/runs?status=done", s.url),
             Vec::new(),
@@ -671,6 +702,15 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             msg.contains(needle),
             "{method} {url}: `{msg}` lacks `{needle}`"
         );
+        // The field is named once (`definition: title: is missing`, not
+        // `definition: definition: …`).
+        if let Some(field) = e["field"].as_str() {
+            let first = field.split(": ").next().unwrap_or(field);
+            assert!(
+                !msg.starts_with(&format!("{first}: {first}")),
+                "{method} {url}: `{msg}` names its field twice"
+            );
+        }
     }
     let after = (get_json(&format!("{}/api/studies", s.url)), runs(&s, study));
     assert_eq!(before, after, "a refused request wrote something");

@@ -283,6 +283,21 @@ pub struct EpisodeRow<R = serde_json::Value> {
     pub record: R,
 }
 
+/// One pose trace a run holds (`GET /api/runs/{id}/gaits`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GaitInfo {
+    /// The protocol (`fixed_speed`, …).
+    pub protocol: String,
+    /// Commanded forward speed [m/s] (0 where the protocol draws commands).
+    pub speed: f64,
+    /// Control steps recorded.
+    pub frames: i64,
+    /// The episode ended by a fall.
+    pub fell: bool,
+    /// Size of the trace [bytes].
+    pub bytes: i64,
+}
+
 /// The API's paths as clients build them. The server declares the same
 /// templates in its route annotations (utoipa takes literals there); a
 /// server test checks that every template here is a documented path of its
@@ -308,6 +323,15 @@ pub mod paths {
     }
     /// The runs.
     pub const RUNS: &str = "/api/runs";
+    /// `GET` the pose traces a run holds ([`crate::GaitInfo`] each).
+    pub fn run_gaits(id: i64) -> String {
+        format!("{RUNS}/{id}/gaits")
+    }
+    /// `GET` one pose trace of a run: its protocol's first episode at
+    /// commanded speed `speed`.
+    pub fn run_gait(id: i64, protocol: &str, speed: f64) -> String {
+        format!("{RUNS}/{id}/gait?protocol={protocol}&speed={speed}")
+    }
     /// `POST` a claim.
     pub const WORKER_CLAIM: &str = "/api/worker/claim";
 
@@ -323,6 +347,8 @@ pub mod paths {
         Episodes,
         /// Upload (`PUT`) or download (`GET`) the checkpoint.
         Checkpoint,
+        /// Upload (`PUT`) one evaluation episode's pose trace.
+        Gait,
         /// The run succeeded.
         Complete,
         /// The attempt failed.
@@ -333,11 +359,12 @@ pub mod paths {
 
     impl RunAction {
         /// Every action.
-        pub const ALL: [RunAction; 7] = [
+        pub const ALL: [RunAction; 8] = [
             RunAction::Heartbeat,
             RunAction::Curve,
             RunAction::Episodes,
             RunAction::Checkpoint,
+            RunAction::Gait,
             RunAction::Complete,
             RunAction::Fail,
             RunAction::Release,
@@ -350,6 +377,7 @@ pub mod paths {
                 RunAction::Curve => "curve",
                 RunAction::Episodes => "episodes",
                 RunAction::Checkpoint => "checkpoint",
+                RunAction::Gait => "gait",
                 RunAction::Complete => "complete",
                 RunAction::Fail => "fail",
                 RunAction::Release => "release",
@@ -370,6 +398,8 @@ pub mod paths {
             format!("{STUDIES}/{{id}}/tables/{{name}}"),
             format!("{STUDIES}/{{id}}/traversals"),
             RUNS.to_string(),
+            format!("{RUNS}/{{id}}/gaits"),
+            format!("{RUNS}/{{id}}/gait"),
             WORKER_CLAIM.to_string(),
         ];
         out.extend(

@@ -59,6 +59,29 @@ pub enum ServerError {
 }
 
 impl ServerError {
+    /// A study definition's problem, named by where it is: the study
+    /// parser's own place and key (`definition: condition.flat: tilt`)
+    /// become the field, so that the place is not said twice; any other
+    /// error is a problem of `field`.
+    pub fn from_spec(field: &str, e: locomotion::LocoError) -> ServerError {
+        match e {
+            locomotion::LocoError::Spec { at, key, problem } => {
+                // The parser names overrides as the CLI's `--set`; here they
+                // are the request's `set`.
+                let at = if at == "--set" { "set".to_string() } else { at };
+                ServerError::Invalid {
+                    field: if key.is_empty() {
+                        at
+                    } else {
+                        format!("{at}: {key}")
+                    },
+                    problem,
+                }
+            }
+            other => ServerError::invalid(field, other.to_string()),
+        }
+    }
+
     /// An invalid field.
     pub fn invalid(field: impl Into<String>, problem: impl Into<String>) -> ServerError {
         ServerError::Invalid {

@@ -12,12 +12,13 @@ use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use locomotion::Study;
+use locomotion::gait::GaitTrace;
 use locomotion::hardware::Recovery;
 use locomotion::metrics::EpisodeRecord;
 use locomotion::run::{RunSpec, UpdateLog};
 use protocol::{
-    Claim, EpisodeRow, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo, Submitted,
-    TraversalRow,
+    Claim, EpisodeRow, GaitInfo, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo,
+    Submitted, TraversalRow,
 };
 use serde_json::Value;
 use sqlx::sqlite::{
@@ -287,7 +288,7 @@ impl Store {
                 continue;
             };
             let spec = RunSpec::resolve(&new.study, c, &new.scale, first, &new.overrides)
-                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+                .map_err(|e| ServerError::from_spec("definition", e))?;
             for &seed in &new.seeds {
                 specs.push(RunSpec {
                     seed,
@@ -1211,6 +1212,100 @@ impl Store {
         .fetch_all(&self.pool)
         .await?;
         rows.iter().map(episode_row).collect()
+    }
+
+    /// Stores one evaluation episode's pose trace of run `id` under its
+    /// lease, replacing the one of the same protocol and speed (a
+    /// re-evaluation after a lost lease records it again). The body must be
+    /// a [`GaitTrace`] that passes its own checks.
+    pub async fn save_gait(&self, id: i64, lease: &str, body: &[u8]) -> Result<GaitInfo> {
+        let trace: GaitTrace = serde_json::from_slice(body)
+            .map_err(|e| ServerError::invalid("body", format!("not a gait trace: {e}")))?;
+        trace
+            .validate()
+            .map_err(|p| ServerError::invalid("body", p))?;
+        if !matches!(
+            trace.protocol.as_str(),
+            "fixed_speed" | "forward_phase" | "omni_random" | "push_recovery" | "command"
+        ) {
+            return Err(ServerError::invalid(
+                "body",
+                format!(
+                    "protocol: `{}` is not an evaluation protocol",
+                    trace.protocol
+                ),
+            ));
+        }
+        let info = GaitInfo {
+            protocol: trace.protocol.clone(),
+            speed: trace.speed,
+            frames: trace.frames.len() as i64,
+            fell: trace.fell,
+            bytes: body.len() as i64,
+        };
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            sqlx::query(
+                "INSERT INTO gait_traces (run_id, protocol, speed, frames, fell, data, created_at) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (run_id, protocol, speed) DO UPDATE SET \
+                 frames = excluded.frames, fell = excluded.fell, data = excluded.data, \
+                 created_at = excluded.created_at",
+            )
+            .bind(id)
+            .bind(&info.protocol)
+            .bind(info.speed)
+            .bind(info.frames)
+            .bind(info.fell)
+            .bind(body)
+            .bind(self.clock.now_s())
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })?;
+        Ok(info)
+    }
+
+    /// The pose traces run `id` holds, by protocol and speed.
+    pub async fn gaits(&self, id: i64) -> Result<Vec<GaitInfo>> {
+        self.run(id).await?;
+        let rows = sqlx::query(
+            "SELECT protocol, speed, frames, fell, LENGTH(data) AS bytes FROM gait_traces \
+             WHERE run_id = ? ORDER BY protocol, speed",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(GaitInfo {
+                    protocol: r.try_get("protocol")?,
+                    speed: r.try_get("speed")?,
+                    frames: r.try_get("frames")?,
+                    fell: r.try_get("fell")?,
+                    bytes: r.try_get("bytes")?,
+                })
+            })
+            .collect()
+    }
+
+    /// One pose trace of run `id`, as stored (JSON).
+    pub async fn gait(&self, id: i64, protocol: &str, speed: f64) -> Result<Vec<u8>> {
+        self.run(id).await?;
+        let row = sqlx::query(
+            "SELECT data FROM gait_traces WHERE run_id = ? AND protocol = ? AND speed = ?",
+        )
+        .bind(id)
+        .bind(protocol)
+        .bind(speed)
+        .fetch_optional(&self.pool)
+        .await?;
+        match row {
+            Some(r) => Ok(r.try_get("data")?),
+            None => Err(ServerError::not_found(
+                "gait trace of run",
+                format!("{id} ({protocol} at {speed} m/s)"),
+            )),
+        }
     }
 
     /// Every episode of a study's succeeded runs.

@@ -8,8 +8,9 @@
 //     Once every run has succeeded: the grid shows them so, each results
 //     figure is an <svg> with its series, every table is rendered, and each
 //     CSV and LaTeX download equals `pdwlab export` (EXPORT_DIR/NAME.FORMAT);
-//     the hardware traversals imported with the study are listed.
-//     Screenshots of each page go to SHOT_DIR.
+//     the hardware traversals imported with the study are listed; the run
+//     page's stride viewer plays its recorded episode, seeks, and marks the
+//     recorded foot contacts. Screenshots of each page go to SHOT_DIR.
 //
 // Prints one line per check; exits 1 on the first failure.
 
@@ -165,6 +166,45 @@ try {
     for (const p of ["fixed_speed", "forward_phase", "push_recovery"]) {
       check(protocols.includes(p), `the run page's evaluation has ${p} episodes (${protocols.join(", ")})`);
     }
+    // The stride viewer: one per recorded episode; it plays, the slider
+    // seeks, and the feet drawn in contact are the recorded ones.
+    const gaits = await json(`/api/runs/${run}/gaits`);
+    check(gaits.length > 0 && gaits.some((g) => g.protocol === "fixed_speed"), `the run holds pose traces (${gaits.map((g) => `${g.protocol}@${g.speed}`).join(", ")})`);
+    const g = gaits.find((x) => x.protocol === "fixed_speed");
+    const viewer = `.gait[data-protocol="fixed_speed"][data-speed="${g.speed}"]`;
+    await page.waitForSelector(`${viewer}[data-frames]`, { timeout: 10000 });
+    check((await page.$$(".gait")).length === gaits.length, `one viewer per trace (${gaits.length})`);
+    const trace = await json(`/api/runs/${run}/gait?protocol=fixed_speed&speed=${g.speed}`);
+    const frames = Number(await page.$eval(viewer, (v) => v.dataset.frames));
+    check(frames === trace.frames.length && frames > 10, `the viewer holds the trace's ${trace.frames.length} frames`);
+    const frameNow = async () => Number(await page.$eval(viewer, (v) => v.dataset.frame));
+    const before = await frameNow();
+    await page.locator(`${viewer} .gait-play`).dispatchEvent("click");
+    await page.waitForFunction(([sel, f0]) => Number(document.querySelector(sel).dataset.frame) > f0 + 5, [viewer, before], { timeout: 10000 });
+    check(true, `playing advances the animation (from frame ${before} to ${await frameNow()})`);
+    await page.locator(`${viewer} .gait-play`).dispatchEvent("click");
+    // Seek to the first touchdown (a foot's contact after a frame without it)
+    // and to a frame of the other contact state: the marks follow the trace.
+    let down = trace.frames.findIndex((f, i) => i > 0 && f.contact.some((c, j) => c && !trace.frames[i - 1].contact[j]));
+    if (down < 0) down = Math.floor(frames / 2);
+    for (const target of [down, Math.max(0, down - 1), frames - 1]) {
+      await page.$eval(`${viewer} .gait-slider`, (s, v) => {
+        s.value = String(v);
+        s.dispatchEvent(new Event("input"));
+      }, target);
+      const [at, contact] = await page.$eval(viewer, (v) => [Number(v.dataset.frame), v.dataset.contact]);
+      const want = trace.frames[target].contact.map((c) => (c ? 1 : 0)).join(",");
+      check(at === target && contact === want, `the slider seeks to frame ${target}, feet in contact ${contact} as recorded (${want})`);
+    }
+    const bars = await page.$$eval(`${viewer} .gait-bar`, (b) => b.length);
+    check(bars === trace.joints.length, `the stride's power is shown for each of the ${trace.joints.length} joints`);
+    const painted = await page.$eval(`${viewer} canvas.gait-side`, (c) => {
+      const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+      let n = 0;
+      for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++;
+      return n;
+    });
+    check(painted > 500, `the side view draws the robot (${painted} pixels painted)`);
     await page.screenshot({ path: join(shotDir, "run.png"), fullPage: true });
     check(true, "screenshots taken");
   } else {

@@ -195,6 +195,22 @@ impl Client {
         Self::decode::<serde_json::Value>(&path, a).map(|_| ())
     }
 
+    /// Uploads one evaluation episode's pose trace (JSON).
+    pub fn put_gait(&self, run: i64, lease: &str, trace: &[u8]) -> Result<()> {
+        let path = paths::worker_run(run, RunAction::Gait);
+        let url = self.url(&path);
+        let auth = format!("Bearer {}", self.token);
+        let a = self.send(&path, || {
+            self.agent
+                .put(&url)
+                .header("Authorization", &auth)
+                .header(protocol::LEASE_HEADER, lease)
+                .header("Content-Type", "application/json")
+                .send(trace)
+        })?;
+        Self::decode::<serde_json::Value>(&path, a).map(|_| ())
+    }
+
     /// Downloads the run's latest checkpoint.
     pub fn get_checkpoint(&self, run: i64, lease: &str) -> Result<Vec<u8>> {
         let path = paths::worker_run(run, RunAction::Checkpoint);

@@ -325,7 +325,15 @@ fn train_and_evaluate(
             // The checkpoint is final; the next attempt only re-evaluates.
             return Ok(Attempt::Stopped);
         }
-        let mut report = run::evaluate(dir, protocol, episodes, config.threads, spec.seed, None)?;
+        let mut report = run::evaluate(
+            dir,
+            protocol,
+            episodes,
+            config.threads,
+            spec.seed,
+            None,
+            spec.scale.gait_trace,
+        )?;
         // The summaries become the records (their stride bins are the bulk).
         let rows: Vec<EpisodeRow<EpisodeRecord>> = std::mem::take(&mut report.records)
             .into_iter()
@@ -341,6 +349,20 @@ fn train_and_evaluate(
         // rows that serialise a little longer on the wire.
         for batch in protocol::batches_under(&rows, protocol::MAX_JSON_BODY / 2) {
             client.episodes(run_id, lease, batch)?;
+        }
+        if let Some(trace) = report.gait.take() {
+            let bytes = serde_json::to_vec(&trace)
+                .map_err(|e| locomotion::LocoError::Unsupported(format!("gait trace: {e}")))?;
+            if bytes.len() <= locomotion::gait::MAX_TRACE_BYTES {
+                client.put_gait(run_id, lease, &bytes)?;
+            } else {
+                tracing::warn!(
+                    "run {run_id}: the {} gait trace is {} bytes, over the {} the server takes; not sent",
+                    protocol.name(),
+                    bytes.len(),
+                    locomotion::gait::MAX_TRACE_BYTES
+                );
+            }
         }
         tracing::info!(
             "run {run_id}: {} {} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",

@@ -8,7 +8,7 @@ use crate::store::RunFilter;
 use axum::extract::{Query, State};
 use axum::response::IntoResponse;
 use axum::response::Response;
-use protocol::{ApiError, EpisodeRow, RunInfo, RunStatus};
+use protocol::{ApiError, EpisodeRow, GaitInfo, RunInfo, RunStatus};
 use serde::Deserialize;
 use std::sync::Arc;
 use utoipa_axum::router::OpenApiRouter;
@@ -23,6 +23,8 @@ pub(super) fn routes() -> OpenApiRouter<Arc<AppState>> {
         .routes(routes!(retry_run))
         .routes(routes!(run_curve))
         .routes(routes!(run_episodes))
+        .routes(routes!(run_gaits))
+        .routes(routes!(run_gait))
 }
 
 #[derive(Deserialize)]
@@ -161,4 +163,64 @@ pub(super) async fn run_episodes(
     RunId(id): RunId,
 ) -> Result<Response> {
     Ok(axum::Json(s.store.episodes(id).await?).into_response())
+}
+
+#[utoipa::path(
+    get, path = "/api/runs/{id}/gaits", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "The pose traces the run holds: the first evaluation episode of each protocol and speed", body = Vec<GaitInfo>),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
+pub(super) async fn run_gaits(
+    State(s): Shared,
+    _read: ReadAccess,
+    RunId(id): RunId,
+) -> Result<Response> {
+    Ok(axum::Json(s.store.gaits(id).await?).into_response())
+}
+
+#[derive(Deserialize)]
+pub(super) struct GaitQuery {
+    protocol: Option<String>,
+    speed: Option<String>,
+}
+
+#[utoipa::path(
+    get, path = "/api/runs/{id}/gait", tag = "runs",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("protocol" = String, Query, description = "Evaluation protocol (`fixed_speed`, `forward_phase`, …)"),
+        ("speed" = Option<f64>, Query, description = "Commanded speed [m/s] (0, the default, where the protocol draws commands)"),
+    ),
+    responses(
+        (status = 200, description = "The trace (`locomotion::gait::GaitTrace`)", body = Object),
+        (status = 404, description = "No such run or trace", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
+pub(super) async fn run_gait(
+    State(s): Shared,
+    _read: ReadAccess,
+    RunId(id): RunId,
+    Query(q): Query<GaitQuery>,
+) -> Result<Response> {
+    let protocol = q
+        .protocol
+        .ok_or_else(|| ServerError::invalid("protocol", "missing: ?protocol=NAME"))?;
+    let speed = match q.speed.as_deref() {
+        None => 0.0,
+        Some(v) => v
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| ServerError::invalid("speed", format!("`{v}` is not a number")))?,
+    };
+    let bytes = s.store.gait(id, &protocol, speed).await?;
+    Ok((
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        bytes,
+    )
+        .into_response())
 }

@@ -34,7 +34,7 @@ pub(super) fn parse_definition(def: &serde_json::Value) -> Result<(Study, String
     match def {
         serde_json::Value::String(text) => {
             let study = Study::parse(text, "definition")
-                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+                .map_err(|e| ServerError::from_spec("definition", e))?;
             Ok((study, text.clone(), "toml"))
         }
         serde_json::Value::Object(_) => {
@@ -47,7 +47,7 @@ pub(super) fn parse_definition(def: &serde_json::Value) -> Result<(Study, String
                 )
             })?;
             let study = Study::parse(&text, "definition")
-                .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
+                .map_err(|e| ServerError::from_spec("definition", e))?;
             let source = serde_json::to_string_pretty(def)
                 .map_err(|e| ServerError::invalid("definition", e.to_string()))?;
             Ok((study, source, "json"))

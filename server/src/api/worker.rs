@@ -12,7 +12,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 use axum::response::Response;
 use protocol::{
-    ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, FailRequest, HeartbeatReply,
+    ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, FailRequest, GaitInfo, HeartbeatReply,
     LEASE_HEADER, Lease, RunInfo,
 };
 use serde::{Deserialize, Serialize};
@@ -36,6 +36,9 @@ pub(super) fn routes(checkpoint_limit: usize) -> OpenApiRouter<Arc<AppState>> {
         .routes(worker_only(
             routes!(get_checkpoint, put_checkpoint).layer(DefaultBodyLimit::max(checkpoint_limit)),
         ))
+        .routes(worker_only(routes!(put_gait).layer(DefaultBodyLimit::max(
+            locomotion::gait::MAX_TRACE_BYTES,
+        ))))
         .routes(worker_only(routes!(complete)))
         .routes(worker_only(routes!(fail)))
         .routes(worker_only(routes!(release)))
@@ -238,6 +241,29 @@ pub(super) async fn put_checkpoint(
         bytes: body.len(),
     })
     .into_response())
+}
+
+#[utoipa::path(
+    put, path = "/api/worker/runs/{id}/gait", tag = "worker",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("x-pdwlab-lease" = String, Header, description = "The claim's lease (`protocol::LEASE_HEADER`)"),
+    ),
+    request_body(content = Object, content_type = "application/json", description = "One evaluation episode's pose trace (`locomotion::gait::GaitTrace`), at most 8 MiB; it replaces the run's trace of the same protocol and speed"),
+    responses(
+        (status = 200, description = "Stored", body = GaitInfo),
+    ),
+    security(("worker" = []))
+)]
+pub(super) async fn put_gait(
+    State(s): Shared,
+    headers: HeaderMap,
+    RunId(id): RunId,
+    body: Bytes,
+) -> Result<Response> {
+    let lease = lease_header(&headers)?;
+    let info = s.store.save_gait(id, &lease, &body).await?;
+    Ok(axum::Json(info).into_response())
 }
 
 #[utoipa::path(
