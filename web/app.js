@@ -129,6 +129,51 @@ async function viewStudy(root, id) {
   root.querySelector("#study-head").replaceChildren(...head);
   const holder = root.querySelector("#study-results");
   if (holder.firstChild !== res) holder.replaceChildren(res);
+  const cmp = root.querySelector("#study-compare") || root.appendChild(el("div", { id: "study-compare" }));
+  if (runs.some((r) => r.status === "succeeded") && !cmp.firstChild) cmp.replaceChildren(compareGaits(study, runs));
+}
+
+// Two conditions' recorded episodes side by side, for one seed: each run
+// evaluates with episodes drawn from its seed, so environment 0's first
+// episode of a protocol is the same trial (initial state, commands, pushes)
+// for every condition of that seed. Built once per study page and kept, so
+// that the 2 s refresh does not restart the animations.
+function compareGaits(study, runs) {
+  const conds = study.condition_labels;
+  const pick = (cls, choose) =>
+    el("select", { class: cls }, ...conds.map(([c, l], i) => el("option", i === choose ? { value: c, selected: "" } : { value: c }, l)));
+  const a = pick("cmp-a", 0);
+  const b = pick("cmp-b", conds.length - 1);
+  const seed = el("select", { class: "cmp-seed" }, ...study.seeds.map((x) => el("option", { value: x }, `seed ${x}`)));
+  const trial = el("select", { class: "cmp-trial" }, el("option", { value: "fixed_speed|1" }, "fixed_speed, 1 m/s"));
+  const out = el("div", { class: "cmp-views" });
+  const show = el("button", { class: "cmp-show" }, "show side by side");
+  const both = el("button", { class: "cmp-play" }, "play both from the start");
+  show.addEventListener("click", async () => {
+    const run = (c) => runs.find((r) => r.condition === c && String(r.seed) === seed.value);
+    const [ra, rb] = [run(a.value), run(b.value)];
+    if (!ra || !rb) return out.replaceChildren(el("p", {}, "no such run"));
+    const [ga, gb] = await Promise.all([api(`/api/runs/${ra.id}/gaits`), api(`/api/runs/${rb.id}/gaits`)]);
+    const key = (g) => `${g.protocol}|${g.speed}`;
+    const common = ga.filter((g) => gb.some((h) => key(h) === key(g)));
+    if (!common.length) return out.replaceChildren(el("p", {}, "the two runs have no recorded episode of the same protocol"));
+    const chosen = common.find((g) => key(g) === trial.value) || common[0];
+    trial.replaceChildren(...common.map((g) => el("option", key(g) === key(chosen) ? { value: key(g), selected: "" } : { value: key(g) }, `${g.protocol}, ${Number(g.speed) ? g.speed + " m/s" : "drawn"}`)));
+    const label = (c) => (conds.find(([x]) => x === c) || [c, c])[1];
+    const side = (r, gs) =>
+      el("div", { class: "cmp-side", "data-run": r.id }, el("h4", {}, `${label(r.condition)}, seed ${r.seed}`), gaitViewer(r.id, gs.find((g) => key(g) === key(chosen)), false));
+    out.replaceChildren(side(ra, ga), side(rb, gb));
+  });
+  both.addEventListener("click", () => {
+    for (const v of out.querySelectorAll(".gait")) {
+      const slider = v.querySelector(".gait-slider");
+      slider.value = "0";
+      slider.dispatchEvent(new Event("input"));
+      const play = v.querySelector(".gait-play");
+      if (play.textContent === "play") play.click();
+    }
+  });
+  return el("div", {}, el("h3", {}, "Gaits side by side"), el("div", { class: "gait-controls" }, a, b, seed, trial, show, both), out);
 }
 
 // LaTeX headings (`$v^*$ [m/s]`) as plain text.

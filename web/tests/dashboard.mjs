@@ -10,7 +10,8 @@
 //     CSV and LaTeX download equals `pdwlab export` (EXPORT_DIR/NAME.FORMAT);
 //     the hardware traversals imported with the study are listed; the run
 //     page's stride viewer plays its recorded episode, seeks, and marks the
-//     recorded foot contacts. Screenshots of each page go to SHOT_DIR.
+//     recorded foot contacts; the study page puts two conditions' episodes of
+//     one seed side by side. Screenshots of each page go to SHOT_DIR.
 //
 // Prints one line per check; exits 1 on the first failure.
 
@@ -156,6 +157,18 @@ try {
     const traversals = await json(`/api/studies/${study}/traversals`);
     const listed = await page.$$eval("section[data-traversals] tbody tr", (trs) => trs.map((tr) => tr.children[2].textContent));
     check(traversals.length > 0 && listed.length === traversals.length && traversals.every((t) => listed.includes(t.name)), `the ${traversals.length} hardware traversals are listed`);
+    // Two conditions' episodes side by side: the first and the last
+    // condition of seed 1, the same trial; both play from the start.
+    await page.waitForSelector("#study-compare .cmp-show");
+    await page.locator("#study-compare .cmp-show").dispatchEvent("click");
+    await page.waitForFunction(() => document.querySelectorAll("#study-compare .cmp-side .gait[data-frames]").length === 2, null, { timeout: 10000 });
+    const sides = await page.$$eval("#study-compare .cmp-side", (ds) => ds.map((d) => [Number(d.dataset.run), d.querySelector(".gait").dataset.protocol, d.querySelector(".gait").dataset.speed]));
+    const byId = Object.fromEntries(runs.map((r) => [r.id, r]));
+    const [ra, rb] = sides.map(([id]) => byId[id]);
+    check(ra.condition !== rb.condition && ra.seed === rb.seed && sides[0][1] === sides[1][1] && sides[0][2] === sides[1][2], `two conditions side by side, the same seed and trial (${ra.condition} and ${rb.condition}, seed ${ra.seed}, ${sides[0][1]} at ${sides[0][2]})`);
+    await page.locator("#study-compare .cmp-play").dispatchEvent("click");
+    await page.waitForFunction(() => [...document.querySelectorAll("#study-compare .cmp-side .gait")].every((g) => Number(g.dataset.frame) > 3), null, { timeout: 10000 });
+    check(true, "both play from the start");
     await page.screenshot({ path: join(shotDir, "study.png"), fullPage: true });
     const run = runs[0].id;
     await page.goto(`${base}/#/run/${run}`);
