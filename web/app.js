@@ -468,7 +468,9 @@ function gaitViewer(runId, info, omni) {
 
   function tick(now) {
     if (!node.isConnected && st.last !== null) {
+      // Off the page (another view): stop, so that nothing runs unseen.
       st.playing = false;
+      play.textContent = "play";
     }
     if (st.playing) {
       if (st.last !== null) {
