@@ -383,7 +383,8 @@ function gaitViewer(runId, info, omni) {
     const [w, h] = [canvas.width, canvas.height];
     ctx.clearRect(0, 0, w, h);
     const root = frame.pos[0];
-    const span = axes === "xz" ? 3.0 : 3.0;
+    // Three metres across, centred on the root, in both views.
+    const span = 3.0;
     const k = w / span;
     const cx = w / 2;
     const groundY = axes === "xz" ? h - 30 : h / 2;

@@ -10,6 +10,7 @@
 //! chain).
 
 use crate::error::{LocoError, Result};
+use crate::run::Protocol;
 use serde::{Deserialize, Serialize};
 use sim::math::{Transform, quat_to_matrix};
 
@@ -103,7 +104,16 @@ fn round(x: f64, per_unit: f64) -> f32 {
     ((x * per_unit).round() / per_unit) as f32
 }
 
-impl GaitTrace {
+/// Records a [`GaitTrace`] step by step; the skeleton's points are
+/// resolved from the model once, when it starts.
+pub struct GaitRecorder {
+    /// The trace so far.
+    pub trace: GaitTrace,
+    /// Each point's body and its frame in that body.
+    points: Vec<(usize, Transform)>,
+}
+
+impl GaitRecorder {
     /// An empty trace of environment `env` of `task` under `protocol`.
     pub fn start(
         task: &crate::task::LocomotionEnv,
@@ -111,7 +121,7 @@ impl GaitTrace {
         robot: &str,
         protocol: &str,
         speed: f64,
-    ) -> GaitTrace {
+    ) -> GaitRecorder {
         let e = task.sim().env(env);
         let model = e.model();
         let g = e.gravity();
@@ -122,18 +132,25 @@ impl GaitTrace {
             0.0
         };
         let (points, parents, first) = skeleton(model);
-        GaitTrace {
-            robot: robot.into(),
-            protocol: protocol.into(),
-            speed,
-            dt: e.config().control_dt() as f64,
-            tilt_deg,
-            points: points.into_iter().map(|(name, _, _)| name).collect(),
-            parents,
-            feet: model.feet.iter().map(|&b| first[b]).collect(),
-            joints: model.actuators.iter().map(|a| a.name.clone()).collect(),
-            frames: Vec::new(),
-            fell: false,
+        let (names, points) = points
+            .into_iter()
+            .map(|(name, body, frame)| (name, (body, frame)))
+            .unzip();
+        GaitRecorder {
+            trace: GaitTrace {
+                robot: robot.into(),
+                protocol: protocol.into(),
+                speed,
+                dt: e.config().control_dt() as f64,
+                tilt_deg,
+                points: names,
+                parents,
+                feet: model.feet.iter().map(|&b| first[b]).collect(),
+                joints: model.actuators.iter().map(|a| a.name.clone()).collect(),
+                frames: Vec::new(),
+                fell: false,
+            },
+            points,
         }
     }
 
@@ -150,10 +167,10 @@ impl GaitTrace {
             rot: quat_to_matrix(f.base_quat.map(|x| x as f64)),
             pos: f.base_pos.map(|x| x as f64),
         };
-        let pos = skeleton(e.model())
-            .0
+        let pos = self
+            .points
             .iter()
-            .map(|(_, b, link)| {
+            .map(|(b, link)| {
                 base.then(&local[*b])
                     .then(link)
                     .pos
@@ -161,8 +178,9 @@ impl GaitTrace {
             })
             .collect();
         let cmd = task.command(env);
-        self.frames.push(GaitFrame {
-            t: round(self.frames.len() as f64 * self.dt + self.dt, 1e4),
+        let trace = &mut self.trace;
+        trace.frames.push(GaitFrame {
+            t: round(trace.frames.len() as f64 * trace.dt + trace.dt, 1e4),
             pos,
             contact: f.foot_contact.clone(),
             power: f
@@ -180,10 +198,13 @@ impl GaitTrace {
         });
         Ok(())
     }
+}
 
+impl GaitTrace {
     /// Checks a trace read from elsewhere (an upload): every frame holds a
     /// position per body, a contact per foot and a power per joint, every
-    /// parent and foot names a body, and every number is finite.
+    /// parent and foot names a point, the protocol is one of
+    /// [`Protocol::NAMES`], and every number is finite.
     pub fn validate(&self) -> std::result::Result<(), String> {
         let n = self.points.len();
         if self.parents.len() != n {
@@ -197,6 +218,12 @@ impl GaitTrace {
         }
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err("dt: must be a positive number".into());
+        }
+        if !Protocol::NAMES.contains(&self.protocol.as_str()) {
+            return Err(format!(
+                "protocol: `{}` is not an evaluation protocol",
+                self.protocol
+            ));
         }
         if !self.tilt_deg.is_finite() || !self.speed.is_finite() {
             return Err("tilt_deg, speed: must be numbers".into());

@@ -23,7 +23,7 @@ use crate::amp;
 use crate::command::{self, CommandContext};
 use crate::curriculum::Schedule;
 use crate::error::{LocoError, Result};
-use crate::gait::GaitTrace;
+use crate::gait::{GaitRecorder, GaitTrace};
 use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
 use crate::stride::{PhaseBins, PhaseMetrics};
 use crate::task::{
@@ -555,7 +555,16 @@ pub const WALK_SYMMETRY: f64 = 0.85;
 pub const PHASE_SPEEDS: [f64; 2] = [0.4, 1.6];
 
 impl Protocol {
-    /// The name stored with each episode.
+    /// Every protocol's [`Protocol::name`].
+    pub const NAMES: [&'static str; 5] = [
+        "fixed_speed",
+        "forward_phase",
+        "omni_random",
+        "command",
+        "push_recovery",
+    ];
+
+    /// The name stored with each episode (one of [`Protocol::NAMES`]).
     pub fn name(&self) -> &'static str {
         match self {
             Protocol::FixedSpeed(_) => "fixed_speed",
@@ -769,7 +778,7 @@ pub fn evaluate(
     let mut obs = env.observe().0;
     let limit = env.episode_steps() as usize + 1;
     let mut poses = gait.then(|| {
-        GaitTrace::start(
+        GaitRecorder::start(
             &env,
             0,
             &spec.scale.robot,
@@ -821,7 +830,7 @@ pub fn evaluate(
                 if i == 0
                     && let Some(p) = poses.as_mut()
                 {
-                    p.fell = e.terminated;
+                    p.trace.fell = e.terminated;
                 }
                 records[i] = Some(e);
             }
@@ -882,6 +891,6 @@ pub fn evaluate(
             pooled.profile(&pooled.populated()).map(|p| p.metrics())
         },
         records,
-        gait: poses,
+        gait: poses.map(|p| p.trace),
     })
 }

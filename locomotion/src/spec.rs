@@ -1006,7 +1006,7 @@ fn check_id(id: &str) -> Result<(), String> {
 /// `"mlp"`), and as a bare string if it is not valid TOML.
 pub fn parse_assignment(s: &str) -> Result<(String, toml::Value), LocoError> {
     let Some((k, v)) = s.split_once('=') else {
-        return Err(spec_err("--set", s, "expected KEY=VALUE"));
+        return Err(spec_err(OVERRIDES_ORIGIN, s, "expected KEY=VALUE"));
     };
     let k = k.trim().to_string();
     let v = v.trim();
@@ -1019,6 +1019,10 @@ pub fn parse_assignment(s: &str) -> Result<(String, toml::Value), LocoError> {
     Ok((k, value))
 }
 
+/// Where an override's error says it is: the CLI's flag (the service
+/// names the same overrides by its request field, `set`).
+pub const OVERRIDES_ORIGIN: &str = "--set";
+
 /// Applies `--set KEY=VALUE` overrides: a key of the condition or of the
 /// scale (no key is both). Unknown keys and bad values are errors.
 pub fn apply_overrides(
@@ -1030,11 +1034,13 @@ pub fn apply_overrides(
         let (k, v) = parse_assignment(s)?;
         let done = condition
             .set(&k, v.clone())
-            .map_err(|e| spec_err("--set", &k, e))?
-            || scale.set(&k, v).map_err(|e| spec_err("--set", &k, e))?;
+            .map_err(|e| spec_err(OVERRIDES_ORIGIN, &k, e))?
+            || scale
+                .set(&k, v)
+                .map_err(|e| spec_err(OVERRIDES_ORIGIN, &k, e))?;
         if !done {
             return Err(spec_err(
-                "--set",
+                OVERRIDES_ORIGIN,
                 &k,
                 format!(
                     "unknown key (condition: {}; scale: {})",
@@ -1044,7 +1050,7 @@ pub fn apply_overrides(
             ));
         }
     }
-    condition.validate("--set")?;
-    scale.validate("--set")?;
+    condition.validate(OVERRIDES_ORIGIN)?;
+    scale.validate(OVERRIDES_ORIGIN)?;
     Ok(())
 }

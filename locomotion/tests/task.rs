@@ -733,7 +733,7 @@ fn a_study_names_its_tilts_factors_full_method_and_tilt_pairs() {
 
 #[test]
 fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
-    use locomotion::gait::GaitTrace;
+    use locomotion::gait::GaitRecorder;
     // The planar engine (g1_sagittal) and rapier (g1_12dof): the trace's
     // forward kinematics from the base pose and joint angles against the
     // simulator's own foot bodies.
@@ -741,7 +741,7 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
         let r = Robot::by_name(robot).unwrap();
         let mut env =
             LocomotionEnv::new(&r, &Condition::default(), opts(1, Some([1.0, 0.0, 0.0]))).unwrap();
-        let mut trace = GaitTrace::start(&env, 0, robot, "fixed_speed", 1.0);
+        let mut recorder = GaitRecorder::start(&env, 0, robot, "fixed_speed", 1.0);
         let n = env.action_dim();
         for step in 0..40 {
             let a: Vec<f32> = (0..n)
@@ -751,10 +751,10 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
             if out.ended()[0] {
                 break;
             }
-            trace.record(&env, 0).unwrap();
-            let frame = trace.frames.last().unwrap();
+            recorder.record(&env, 0).unwrap();
+            let frame = recorder.trace.frames.last().unwrap();
             for (j, want) in env.sim().env(0).foot_positions().iter().enumerate() {
-                let got = frame.pos[trace.feet[j]];
+                let got = frame.pos[recorder.trace.feet[j]];
                 for k in 0..3 {
                     assert!(
                         (got[k] - want[k]).abs() < 2e-3,
@@ -764,6 +764,7 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
             }
             assert_eq!(frame.contact, env.sim().env(0).frame().foot_contact);
         }
+        let trace = recorder.trace;
         assert!(trace.frames.len() > 10, "{robot}: {}", trace.frames.len());
         assert_eq!(trace.points.len(), trace.parents.len());
         assert!(
@@ -784,6 +785,9 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
         let mut bad = trace.clone();
         bad.frames[0].power[0] = f32::NAN;
         assert!(bad.validate().unwrap_err().contains("not finite"));
+        let mut bad = trace.clone();
+        bad.protocol = "walkabout".into();
+        assert!(bad.validate().unwrap_err().starts_with("protocol"));
     }
     // An evaluation asked for it records environment 0's first episode to
     // its end, and only then.
@@ -799,6 +803,16 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
     );
     assert_eq!(g.fell, r.records[0].terminated);
     assert_eq!((g.protocol.as_str(), g.speed), ("fixed_speed", 1.0));
+    // Every protocol's name is one a trace may carry.
+    for p in [
+        run::Protocol::FixedSpeed(1.0),
+        run::Protocol::ForwardPhase,
+        run::Protocol::OmniRandom,
+        run::Protocol::Command([0.5, 0.0, 0.5]),
+        run::Protocol::PushRecovery(1.0),
+    ] {
+        assert!(run::Protocol::NAMES.contains(&p.name()), "{}", p.name());
+    }
     let none = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, false).unwrap();
     assert!(none.gait.is_none());
     let _ = std::fs::remove_dir_all(dir);

@@ -978,26 +978,27 @@ impl Trainer {
         r: &Rollout,
         shards: &[(Vec<usize>, f64)],
     ) -> Result<(LossParts, GradStore)> {
-        let non_finite = || RlError::NonFinite {
-            update: self.update,
-            what: "loss",
+        // The loss of the samples `samples` of `r`, refused if not finite.
+        let finite_loss = |samples: &[usize]| -> Result<Loss> {
+            let loss = self.loss(&self.minibatch(r, samples)?)?;
+            if !scalar(&loss.total)?.is_finite() {
+                return Err(RlError::NonFinite {
+                    update: self.update,
+                    what: "loss",
+                });
+            }
+            Ok(loss)
         };
         if let [(samples, _)] = shards {
             // One shard: the minibatch's own loss and gradient, unweighted.
-            let loss = self.loss(&self.minibatch(r, samples)?)?;
-            if !scalar(&loss.total)?.is_finite() {
-                return Err(non_finite());
-            }
+            let loss = finite_loss(samples)?;
             let grads = loss.total.backward()?;
             return Ok((LossParts::of(&loss), grads));
         }
         let parts: Vec<(Loss, GradStore)> = on_threads(shards.len(), |i| {
             // Each shard gathers its own samples, on its thread.
             let (samples, w) = &shards[i];
-            let loss = self.loss(&self.minibatch(r, samples)?)?;
-            if !scalar(&loss.total)?.is_finite() {
-                return Err(non_finite());
-            }
+            let loss = finite_loss(samples)?;
             let grads = loss.total.affine(*w, 0.0)?.backward()?;
             Ok((loss, grads))
         })?

@@ -68,7 +68,11 @@ impl ServerError {
             locomotion::LocoError::Spec { at, key, problem } => {
                 // The parser names overrides as the CLI's `--set`; here they
                 // are the request's `set`.
-                let at = if at == "--set" { "set".to_string() } else { at };
+                let at = if at == locomotion::spec::OVERRIDES_ORIGIN {
+                    "set".to_string()
+                } else {
+                    at
+                };
                 ServerError::Invalid {
                     field: if key.is_empty() {
                         at

@@ -1224,18 +1224,6 @@ impl Store {
         trace
             .validate()
             .map_err(|p| ServerError::invalid("body", p))?;
-        if !matches!(
-            trace.protocol.as_str(),
-            "fixed_speed" | "forward_phase" | "omni_random" | "push_recovery" | "command"
-        ) {
-            return Err(ServerError::invalid(
-                "body",
-                format!(
-                    "protocol: `{}` is not an evaluation protocol",
-                    trace.protocol
-                ),
-            ));
-        }
         let info = GaitInfo {
             protocol: trace.protocol.clone(),
             speed: trace.speed,

@@ -181,32 +181,42 @@ impl Client {
 
     /// Uploads the checkpoint written after `update`.
     pub fn put_checkpoint(&self, run: i64, lease: &str, update: u64, bytes: &[u8]) -> Result<()> {
-        let path = paths::worker_run(run, RunAction::Checkpoint);
-        let url = format!("{}?update={update}", self.url(&path));
-        let auth = format!("Bearer {}", self.token);
-        let a = self.send(&path, || {
-            self.agent
-                .put(&url)
-                .header("Authorization", &auth)
-                .header(protocol::LEASE_HEADER, lease)
-                .header("Content-Type", "application/octet-stream")
-                .send(bytes)
-        })?;
-        Self::decode::<serde_json::Value>(&path, a).map(|_| ())
+        self.put_body(
+            run,
+            RunAction::Checkpoint,
+            &format!("?update={update}"),
+            lease,
+            "application/octet-stream",
+            bytes,
+        )
     }
 
     /// Uploads one evaluation episode's pose trace (JSON).
     pub fn put_gait(&self, run: i64, lease: &str, trace: &[u8]) -> Result<()> {
-        let path = paths::worker_run(run, RunAction::Gait);
-        let url = self.url(&path);
+        self.put_body(run, RunAction::Gait, "", lease, "application/json", trace)
+    }
+
+    /// `PUT`s `body` to `action` of run `run` (with `query` appended), the
+    /// lease in its header rather than in the body, which is the file.
+    fn put_body(
+        &self,
+        run: i64,
+        action: RunAction,
+        query: &str,
+        lease: &str,
+        content_type: &str,
+        body: &[u8],
+    ) -> Result<()> {
+        let path = paths::worker_run(run, action);
+        let url = format!("{}{query}", self.url(&path));
         let auth = format!("Bearer {}", self.token);
         let a = self.send(&path, || {
             self.agent
                 .put(&url)
                 .header("Authorization", &auth)
                 .header(protocol::LEASE_HEADER, lease)
-                .header("Content-Type", "application/json")
-                .send(trace)
+                .header("Content-Type", content_type)
+                .send(body)
         })?;
         Self::decode::<serde_json::Value>(&path, a).map(|_| ())
     }
