@@ -508,11 +508,12 @@ function gaitViewer(runId, info, omni) {
 }
 
 async function viewRun(root, id) {
-  const [run, curve, episodes, gaits] = await Promise.all([
+  const [run, curve, episodes, gaits, recordings] = await Promise.all([
     api(`/api/runs/${id}`),
     api(`/api/runs/${id}/curve`),
     api(`/api/runs/${id}/episodes`),
     api(`/api/runs/${id}/gaits`),
+    api(`/api/runs/${id}/recordings`),
   ]);
   const omni = episodes.some((e) => e.protocol === "omni_random");
   // One row per protocol and commanded speed.
@@ -576,6 +577,30 @@ async function viewRun(root, id) {
     gaits.length
       ? el("div", { id: "gaits" }, ...gaits.map((g) => gaitViewer(id, g, omni)))
       : el("p", {}, "No recorded episodes (the scale key gait_trace is off, or the run is not evaluated yet)."),
+    el("h3", {}, "Rerun recordings"),
+    recordings.length
+      ? el(
+          "ul",
+          { id: "recordings" },
+          ...recordings.map((r) =>
+            el(
+              "li",
+              {},
+              el(
+                "a",
+                {
+                  href: `/api/runs/${id}/recording?protocol=${encodeURIComponent(r.protocol)}&speed=${r.speed}`,
+                  download: `run-${id}-${r.protocol}-${r.speed}.rrd`,
+                  "data-protocol": r.protocol,
+                  "data-speed": r.speed,
+                },
+                `${r.protocol}${Number(r.speed) ? ` at ${r.speed} m/s` : ""}`,
+              ),
+              ` (${num(r.bytes / 1e6, 1)} MB): the first episode in full — bodies, contact forces, velocities, reward terms, joint power, running CoT; open it with rerun FILE.rrd`,
+            ),
+          ),
+        )
+      : el("p", {}, "None (the scale key rerun_recording is off, or the run is not evaluated yet)."),
   );
 }
 

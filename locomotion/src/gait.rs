@@ -100,6 +100,32 @@ fn skeleton(model: &sim::Model) -> (Vec<Point>, Vec<Option<usize>>, Vec<usize>) 
     (points, parents, first)
 }
 
+/// Every body's frame in the world after the last step: the simulator's
+/// base pose and joint angles through the model's forward kinematics.
+pub(crate) fn world_frames(e: &sim::Env) -> std::result::Result<Vec<Transform>, sim::SimError> {
+    let f = e.frame();
+    let q: Vec<f64> = f.q.iter().map(|&x| x as f64).collect();
+    let base = Transform {
+        rot: quat_to_matrix(f.base_quat.map(|x| x as f64)),
+        pos: f.base_pos.map(|x| x as f64),
+    };
+    Ok(e.model()
+        .body_frames(&q)?
+        .iter()
+        .map(|b| base.then(b))
+        .collect())
+}
+
+/// Angle of the gravity field `g` from the vertical [deg] (0 for none).
+pub(crate) fn gravity_tilt_deg(g: [f64; 3]) -> f64 {
+    let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    if norm > 0.0 {
+        (-g[2] / norm).clamp(-1.0, 1.0).acos().to_degrees()
+    } else {
+        0.0
+    }
+}
+
 fn round(x: f64, per_unit: f64) -> f32 {
     ((x * per_unit).round() / per_unit) as f32
 }
@@ -124,13 +150,7 @@ impl GaitRecorder {
     ) -> GaitRecorder {
         let e = task.sim().env(env);
         let model = e.model();
-        let g = e.gravity();
-        let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-        let tilt_deg = if norm > 0.0 {
-            (-g[2] / norm).clamp(-1.0, 1.0).acos().to_degrees()
-        } else {
-            0.0
-        };
+        let tilt_deg = gravity_tilt_deg(e.gravity());
         let (points, parents, first) = skeleton(model);
         let (names, points) = points
             .into_iter()
@@ -158,24 +178,12 @@ impl GaitRecorder {
     pub fn record(&mut self, task: &crate::task::LocomotionEnv, env: usize) -> Result<()> {
         let e = task.sim().env(env);
         let f = e.frame();
-        let q: Vec<f64> = f.q.iter().map(|&x| x as f64).collect();
-        let local = e
-            .model()
-            .body_frames(&q)
-            .map_err(|err| LocoError::Unsupported(format!("gait trace: {err}")))?;
-        let base = Transform {
-            rot: quat_to_matrix(f.base_quat.map(|x| x as f64)),
-            pos: f.base_pos.map(|x| x as f64),
-        };
+        let bodies =
+            world_frames(e).map_err(|err| LocoError::Unsupported(format!("gait trace: {err}")))?;
         let pos = self
             .points
             .iter()
-            .map(|(b, link)| {
-                base.then(&local[*b])
-                    .then(link)
-                    .pos
-                    .map(|x| round(x, 1000.0))
-            })
+            .map(|(b, link)| bodies[*b].then(link).pos.map(|x| round(x, 1000.0)))
             .collect();
         let cmd = task.command(env);
         let trace = &mut self.trace;

@@ -9,7 +9,8 @@
 //! left–right mirror of observations and actions ([`symmetry`]); what the
 //! robot side needs with an exported policy ([`deploy`]); hardware traversal
 //! logs and the distance they covered, recovered from onboard sensing ([`hardware`]);
-//! one evaluation episode's poses for looking at the gait ([`gait`]).
+//! one evaluation episode's poses for looking at the gait ([`gait`]), and
+//! in full for a rerun recording ([`rollout`]).
 //!
 //! Every formula cites the paper's equation or table it implements.
 #![deny(missing_docs)]
@@ -24,6 +25,7 @@ pub mod gait;
 pub mod hardware;
 pub mod metrics;
 pub mod reward;
+pub mod rollout;
 pub mod run;
 pub mod spec;
 pub mod stride;

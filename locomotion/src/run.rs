@@ -24,6 +24,7 @@ use crate::command::{self, CommandContext};
 use crate::curriculum::Schedule;
 use crate::error::{LocoError, Result};
 use crate::gait::{GaitRecorder, GaitTrace};
+use crate::rollout::{Rollout, RolloutMeta, RolloutRecorder};
 use crate::spec::{CommandSet, Condition, Scale, Study, apply_overrides};
 use crate::stride::{PhaseBins, PhaseMetrics};
 use crate::task::{
@@ -676,6 +677,19 @@ pub struct EvalReport {
     /// part of the report's JSON: it is written and uploaded on its own).
     #[serde(skip)]
     pub gait: Option<GaitTrace>,
+    /// The same episode in full, for a rerun recording, when asked for.
+    #[serde(skip)]
+    pub rollout: Option<Rollout>,
+}
+
+/// What an evaluation keeps of environment 0's first episode besides its
+/// summary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Capture {
+    /// Its poses for the stride viewer ([`EvalReport::gait`]).
+    pub gait: bool,
+    /// Everything for a rerun recording ([`EvalReport::rollout`]).
+    pub rollout: bool,
 }
 
 /// The environments and the policy of an evaluation rollout of the run in
@@ -729,8 +743,8 @@ pub(crate) fn evaluation_setup(
 /// Evaluates the latest checkpoint of run `dir` under `protocol` over
 /// `episodes` episodes (one per environment), guidance off, recording each
 /// episode's strides (App. C). `trace` gets environment 0's first episode as
-/// CSV rows; with `gait`, the report holds that episode's poses
-/// ([`EvalReport::gait`]).
+/// CSV rows; `capture` says what else the report keeps of it (its poses,
+/// [`EvalReport::gait`]; all of it, [`EvalReport::rollout`]).
 pub fn evaluate(
     dir: &Path,
     protocol: Protocol,
@@ -738,7 +752,7 @@ pub fn evaluate(
     threads: usize,
     seed: u64,
     trace: Option<&mut dyn Write>,
-    gait: bool,
+    capture: Capture,
 ) -> Result<EvalReport> {
     let mut trace = trace;
     let rd = RunDir::new(dir);
@@ -777,7 +791,7 @@ pub fn evaluate(
     let mut records: Vec<Option<EpisodeSummary>> = vec![None; episodes];
     let mut obs = env.observe().0;
     let limit = env.episode_steps() as usize + 1;
-    let mut poses = gait.then(|| {
+    let mut poses = capture.gait.then(|| {
         GaitRecorder::start(
             &env,
             0,
@@ -786,6 +800,28 @@ pub fn evaluate(
             protocol.speed(),
         )
     });
+    let mut full = match capture.rollout {
+        false => None,
+        true => {
+            let update = std::fs::read(rd.checkpoint())
+                .ok()
+                .and_then(|b| checkpoint_update(&b).ok());
+            Some(RolloutRecorder::start(
+                &env,
+                0,
+                RolloutMeta {
+                    study: spec.study.clone(),
+                    condition: spec.condition_id.clone(),
+                    seed: spec.seed,
+                    update,
+                    robot: spec.scale.robot.clone(),
+                    protocol: protocol.name().into(),
+                    speed: protocol.speed(),
+                    ..RolloutMeta::default()
+                },
+            ))
+        }
+    };
     if let Some(w) = trace.as_mut() {
         writeln!(
             w,
@@ -824,6 +860,12 @@ pub fn evaluate(
             // The step that ends the episode already holds the reset pose.
             p.record(&env, 0)?;
         }
+        if let Some(p) = full.as_mut()
+            && records[0].is_none()
+            && !out.ended()[0]
+        {
+            p.record(&env, 0)?;
+        }
         for e in env.take_finished() {
             let i = e.env;
             if records[i].is_none() {
@@ -831,6 +873,11 @@ pub fn evaluate(
                     && let Some(p) = poses.as_mut()
                 {
                     p.trace.fell = e.terminated;
+                }
+                if i == 0
+                    && let Some(p) = full.as_mut()
+                {
+                    p.rollout.fell = e.terminated;
                 }
                 records[i] = Some(e);
             }
@@ -892,5 +939,6 @@ pub fn evaluate(
         },
         records,
         gait: poses.map(|p| p.trace),
+        rollout: full.map(|p| p.rollout),
     })
 }

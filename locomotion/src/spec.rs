@@ -271,6 +271,13 @@ settings! {
         /// pose by pose (`locomotion::gait`) and uploads it for the
         /// dashboard's stride viewer (on; off at `smoke`). Not in the paper.
         gait_trace: bool = true,
+        /// The worker also records that episode in full as a rerun
+        /// recording (`.rrd`: bodies, contacts and forces, velocities,
+        /// reward terms, joint power, running CoT) and uploads it as a run
+        /// artifact. Needs a pdwlab built with `--features rerun` (a worker
+        /// without it fails the run before training); off by default for
+        /// that reason, and off at `smoke`. Not in the paper.
+        rerun_recording: bool = false,
         /// AMP reference clips on the worker: a CSV file or a directory of
         /// them (30 fps; root position, quaternion x y z w, the
         /// description's joint angles), or "synthetic" for the built-in

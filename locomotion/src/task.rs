@@ -121,6 +121,9 @@ struct EnvState {
     qd_prev: Vec<f32>,
     episode: Episode,
     rng: ChaCha8Rng,
+    /// The last step's reward terms and reward, for recordings.
+    last_terms: [f64; NUM_TERMS],
+    last_reward: f64,
 }
 
 /// Serialisable curriculum state, for checkpoints.
@@ -290,6 +293,8 @@ impl LocomotionEnv {
                     qd_prev: vec![0.0; nj],
                     episode: Episode::default(),
                     rng,
+                    last_terms: [0.0; NUM_TERMS],
+                    last_reward: 0.0,
                 }
             })
             .collect();
@@ -447,6 +452,13 @@ impl LocomotionEnv {
     /// Environment `i`'s current command (v_x*, v_y*, ω_z*).
     pub fn command(&self, i: usize) -> [f64; 3] {
         self.envs[i].cmd.current
+    }
+
+    /// Environment `i`'s last step: each reward term's contribution
+    /// ([`reward::term_names`]'s order) and the reward the policy got (the
+    /// task's, mixed with the style reward in AMP training).
+    pub fn last_reward(&self, i: usize) -> (&[f64; NUM_TERMS], f64) {
+        (&self.envs[i].last_terms, self.envs[i].last_reward)
     }
 
     /// Control steps per episode.
@@ -662,6 +674,7 @@ impl LocomotionEnv {
                 (Some(p), Some(style)) => p.mix(task, style[i], self.dt),
                 _ => task,
             };
+            self.envs[i].last_reward = r;
             let record = self.step_record(i, r, kernel);
             self.window_f1 += kernel;
             let e = &mut self.envs[i];
@@ -764,6 +777,7 @@ impl LocomotionEnv {
         for (s, p) in self.term_sums.iter_mut().zip(&parts) {
             *s += p;
         }
+        self.envs[i].last_terms = parts;
         (fell, task, base[reward::LIN_VEL_TRACKING])
     }
 

@@ -462,7 +462,16 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     let e = run::train(&smoke_spec(43, &[]), &a, 1, |_, _| {}, &|| false).unwrap_err();
     assert!(e.to_string().contains("different run"), "{e}");
     // Evaluation under nominal dynamics returns one record per episode.
-    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 3, 1, 0, None, false).unwrap();
+    let r = run::evaluate(
+        &a,
+        run::Protocol::FixedSpeed(1.0),
+        3,
+        1,
+        0,
+        None,
+        Default::default(),
+    )
+    .unwrap();
     assert_eq!(r.episodes, 3);
     assert!((0.0..=1.0).contains(&r.survival));
     assert!(r.tracking_error.is_finite() && r.records.iter().all(|e| e.steps > 0));
@@ -565,12 +574,30 @@ fn an_amp_run_trains_its_discriminator_checkpoints_it_and_resumes() {
         .to_string();
     assert!(e.contains("missing tensor `amp.w0.param`"), "{e}");
     // Evaluation needs no clips: it runs under the task alone.
-    let r = run::evaluate(&a, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, false).unwrap();
+    let r = run::evaluate(
+        &a,
+        run::Protocol::FixedSpeed(1.0),
+        2,
+        1,
+        0,
+        None,
+        Default::default(),
+    )
+    .unwrap();
     assert_eq!(r.episodes, 2);
     // One fixed omnidirectional command (the walking check): every episode
     // holds it, and the yaw-rate error is measured against its yaw rate.
     let turn = [0.5, 0.0, 0.5];
-    let r = run::evaluate(&a, run::Protocol::Command(turn), 2, 1, 0, None, false).unwrap();
+    let r = run::evaluate(
+        &a,
+        run::Protocol::Command(turn),
+        2,
+        1,
+        0,
+        None,
+        Default::default(),
+    )
+    .unwrap();
     assert!(r.records.iter().all(|e| e.command == turn));
     assert!(r.tracking_error_yaw > 0.0 && r.tracking_error_yaw.is_finite());
     // The checkpoint reads as one, of the update it was written after.
@@ -793,7 +820,16 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
     // its end, and only then.
     let dir = tmp("gait");
     run::train(&smoke_spec(42, &[]), &dir, 1, |_, _| {}, &|| false).unwrap();
-    let r = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, true).unwrap();
+    let r = run::evaluate(
+        &dir,
+        run::Protocol::FixedSpeed(1.0),
+        2,
+        1,
+        0,
+        None,
+        gait_only(),
+    )
+    .unwrap();
     let g = r.gait.expect("a trace");
     let steps = r.records[0].steps as usize;
     assert!(
@@ -813,7 +849,133 @@ fn a_gait_trace_puts_each_foot_where_the_simulator_has_it() {
     ] {
         assert!(run::Protocol::NAMES.contains(&p.name()), "{}", p.name());
     }
-    let none = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, false).unwrap();
-    assert!(none.gait.is_none());
+    let none = run::evaluate(
+        &dir,
+        run::Protocol::FixedSpeed(1.0),
+        2,
+        1,
+        0,
+        None,
+        Default::default(),
+    )
+    .unwrap();
+    assert!(none.gait.is_none() && none.rollout.is_none());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn gait_only() -> run::Capture {
+    run::Capture {
+        gait: true,
+        rollout: false,
+    }
+}
+
+#[test]
+fn a_rollout_recording_holds_what_the_simulator_and_the_reward_had() {
+    use locomotion::gait::GaitRecorder;
+    use locomotion::rollout::{RolloutMeta, RolloutRecorder};
+    for robot in ["g1_sagittal", "g1_12dof"] {
+        let r = Robot::by_name(robot).unwrap();
+        let mut env =
+            LocomotionEnv::new(&r, &Condition::default(), opts(1, Some([1.0, 0.0, 0.0]))).unwrap();
+        let mut gait = GaitRecorder::start(&env, 0, robot, "fixed_speed", 1.0);
+        let mut full = RolloutRecorder::start(&env, 0, RolloutMeta::default());
+        let n = env.action_dim();
+        let mut travelled = 0.0;
+        let mut last = env.sim().env(0).frame().base_pos;
+        let mut work = 0.0;
+        for step in 0..40 {
+            let a: Vec<f32> = (0..n)
+                .map(|j| (0.3 * ((step as f32) * 0.2 + j as f32).sin()).clamp(-1.0, 1.0))
+                .collect();
+            let out = env.step(&a).unwrap();
+            if out.ended()[0] {
+                break;
+            }
+            gait.record(&env, 0).unwrap();
+            full.record(&env, 0).unwrap();
+            let f = env.sim().env(0).frame();
+            let (fr, points) = (
+                full.rollout.frames.last().unwrap(),
+                gait.trace.frames.last().unwrap(),
+            );
+            // Each body's origin is the trace's point of it (to its rounding).
+            for (b, body) in full.rollout.bodies.iter().enumerate() {
+                let i = gait
+                    .trace
+                    .points
+                    .iter()
+                    .position(|p| p == &body.name)
+                    .unwrap();
+                for k in 0..3 {
+                    assert!((fr.bodies[b].pos[k] - points.pos[i][k] as f64).abs() < 1e-3);
+                }
+            }
+            for (k, &foot) in full.rollout.feet.iter().enumerate() {
+                assert_eq!(
+                    fr.contact_force[k],
+                    f.body_contact_force[foot].map(|x| x as f64)
+                );
+            }
+            assert_eq!(fr.contact, f.foot_contact);
+            // The terms are the step's, and they add up to its reward.
+            let (terms, reward) = env.last_reward(0);
+            assert_eq!((&fr.terms, fr.reward), (terms, reward));
+            assert!((fr.terms.iter().sum::<f64>() - fr.reward).abs() < 1e-9);
+            assert_eq!(out.rewards[0], reward as f32);
+            // The running CoT is (W⁺ + W⁻) / (m g d) over the path so far.
+            work += (f.total_work_pos() + f.total_work_neg()) as f64;
+            let p = f.base_pos;
+            travelled += ((p[0] - last[0]) as f64).hypot((p[1] - last[1]) as f64);
+            last = p;
+            match fr.cot {
+                Some(c) => {
+                    assert!(travelled >= 0.5);
+                    let want =
+                        work / (locomotion::task::COT_MASS * locomotion::task::G * travelled);
+                    assert!(
+                        (c - want).abs() < 1e-9 * want.max(1.0),
+                        "{c} against {want}"
+                    );
+                }
+                None => assert!(travelled < 0.5),
+            }
+        }
+        let r = &full.rollout;
+        assert!(r.frames.len() > 10, "{robot}");
+        assert_eq!(r.frames.len(), gait.trace.frames.len());
+        assert_eq!(r.terms.len(), r.frames[0].terms.len());
+        assert!(
+            r.bodies.iter().any(|b| !b.shapes.is_empty()),
+            "{robot}: collision primitives"
+        );
+        assert!((r.meta.dt - 0.02).abs() < 1e-9 && r.meta.tilt_deg.abs() < 1e-6);
+    }
+    // An evaluation keeps it only when asked, of environment 0's first
+    // episode, with the run's name and its checkpoint's update.
+    let dir = tmp("rollout");
+    run::train(&smoke_spec(42, &[]), &dir, 1, |_, _| {}, &|| false).unwrap();
+    let both = run::Capture {
+        gait: true,
+        rollout: true,
+    };
+    let r = run::evaluate(&dir, run::Protocol::FixedSpeed(1.0), 2, 1, 0, None, both).unwrap();
+    let (g, full) = (r.gait.unwrap(), r.rollout.unwrap());
+    assert_eq!(full.frames.len(), g.frames.len());
+    assert_eq!(full.fell, g.fell);
+    let spec = smoke_spec(42, &[]);
+    assert_eq!(
+        (
+            full.meta.study.as_str(),
+            full.meta.condition.as_str(),
+            full.meta.seed
+        ),
+        (spec.study.as_str(), spec.condition_id.as_str(), 42)
+    );
+    assert_eq!(full.meta.update, Some(spec.scale.updates));
+    assert_eq!(
+        (full.meta.protocol.as_str(), full.meta.speed),
+        ("fixed_speed", 1.0)
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

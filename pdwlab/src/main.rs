@@ -10,7 +10,15 @@ mod bench;
 mod bench_rl;
 mod clips_cmd;
 mod hardware_cmd;
+#[cfg(feature = "rerun")]
+mod recording;
 mod robot_cmd;
+
+/// The worker's rerun recorder: this build's, if it has the `rerun` feature.
+#[cfg(feature = "rerun")]
+const RECORDER: Option<worker::Recorder> = Some(recording::encode_for_worker);
+#[cfg(not(feature = "rerun"))]
+const RECORDER: Option<worker::Recorder> = None;
 mod run_cmd;
 mod service_cmd;
 mod stats_cmd;
@@ -118,6 +126,13 @@ enum Command {
         /// stride viewer plays).
         #[arg(long, value_name = "OUT.json")]
         gait: Option<PathBuf>,
+        /// Write environment 0's first episode as a rerun recording (the
+        /// bodies' collision primitives posed on a `sim_time` timeline,
+        /// contacts and contact forces, velocities, reward terms, joint
+        /// power, running CoT; open it with `rerun OUT.rrd`). Needs a pdwlab
+        /// built with `--features rerun`.
+        #[arg(long, value_name = "OUT.rrd")]
+        record: Option<PathBuf>,
         /// Also write each episode of the fixed-speed protocol as a hardware
         /// traversal log (`DIR/episode-NNN.csv`, with the true position),
         /// for `pdwlab hardware recover`.
@@ -761,6 +776,7 @@ fn main() -> Result<()> {
             json,
             trace,
             gait,
+            record,
             log_hardware_format,
         } => with_threads(threads, || {
             if let Some(out) = &log_hardware_format {
@@ -789,6 +805,7 @@ fn main() -> Result<()> {
                 run_cmd::EvalFiles {
                     trace: trace.as_deref(),
                     gait: gait.as_deref(),
+                    record: record.as_deref(),
                 },
             )
         }),
@@ -928,6 +945,7 @@ fn main() -> Result<()> {
                         poll: std::time::Duration::from_millis(500),
                         exit_when_idle,
                         attempts,
+                        recorder: RECORDER,
                     })
                 })
             }),

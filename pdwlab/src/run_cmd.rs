@@ -94,7 +94,7 @@ pub fn omni_check(
             threads,
             seed,
             None,
-            false,
+            run::Capture::default(),
         )
         .with_context(|| format!("evaluating {} under `{name}`", dir.display()))?;
         let n = r.records.len().max(1) as f64;
@@ -151,6 +151,9 @@ pub struct EvalFiles<'a> {
     pub trace: Option<&'a Path>,
     /// The same episode's poses as JSON (`--gait`).
     pub gait: Option<&'a Path>,
+    /// The same episode in full as a rerun recording (`--record`, the
+    /// `rerun` feature).
+    pub record: Option<&'a Path>,
 }
 
 /// Evaluates a run at one forward speed and prints the summary.
@@ -163,7 +166,16 @@ pub fn eval(
     json: bool,
     files: EvalFiles,
 ) -> Result<()> {
-    let EvalFiles { trace, gait } = files;
+    let EvalFiles {
+        trace,
+        gait,
+        record,
+    } = files;
+    if record.is_some() && !cfg!(feature = "rerun") {
+        anyhow::bail!(
+            "--record: this pdwlab was built without rerun recordings; build it with `cargo build --release --features rerun`"
+        );
+    }
     let mut file = match trace {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
@@ -177,7 +189,10 @@ pub fn eval(
         threads,
         seed,
         file.as_mut().map(|f| f as &mut dyn std::io::Write),
-        gait.is_some(),
+        run::Capture {
+            gait: gait.is_some(),
+            rollout: record.is_some(),
+        },
     )
     .with_context(|| format!("evaluating {}", dir.display()))?;
     if let (Some(path), Some(trace)) = (gait, &r.gait) {
@@ -188,6 +203,24 @@ pub fn eval(
             path.display(),
             trace.frames.len(),
             text.len()
+        );
+    }
+    #[cfg(feature = "rerun")]
+    if let (Some(path), Some(rollout)) = (record, &r.rollout) {
+        let bytes = crate::recording::encode(rollout)?;
+        // Read back with rerun's own decoder before it is written: what
+        // the viewer will find in it.
+        let c = crate::recording::contents(&bytes)?;
+        std::fs::write(path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        tracing::info!(
+            "{}: {} frames as {} entities over {} points of {} ({} bytes); open it with `rerun {}`",
+            path.display(),
+            rollout.frames.len(),
+            c.entities.len(),
+            c.time_points,
+            crate::recording::TIMELINE,
+            bytes.len(),
+            path.display()
         );
     }
     if json {

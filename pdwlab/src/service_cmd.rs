@@ -154,7 +154,12 @@ pub fn worker_attempt(file: &Path) -> Result<()> {
     }
     let threads = attempt.threads;
     let out = crate::with_threads(threads, || {
-        Ok(worker::attempt::attempt_main(&attempt, &token, stop))
+        Ok(worker::attempt::attempt_main(
+            &attempt,
+            &token,
+            stop,
+            crate::RECORDER,
+        ))
     })?;
     if let Err(e) = out {
         eprintln!("{e}");

@@ -1,18 +1,11 @@
 //! The command line as a user runs it: the real binary, real files.
 
+mod common;
+
 use std::process::Command;
 
 fn pdwlab(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pdwlab"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("the pdwlab binary runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::pdwlab_logged(args, "warn")
 }
 
 #[test]

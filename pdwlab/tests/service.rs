@@ -658,6 +658,33 @@ fn malformed_requests_get_a_4xx_naming_the_problem_and_write_nothing() {
             "gait trace of run",
         ),
         (
+            "put",
+            format!(
+                "{}/api/worker/runs/{run}/recording?protocol=fixed_speed&speed=1",
+                s.url
+            ),
+            b"RRF2".to_vec(),
+            422,
+            "x-pdwlab-lease: missing",
+        ),
+        (
+            "get",
+            format!("{}/api/runs/{run}/recording?speed=1", s.url),
+            Vec::new(),
+            422,
+            "protocol: missing",
+        ),
+        (
+            "get",
+            format!(
+                "{}/api/runs/{run}/recording?protocol=fixed_speed&speed=1",
+                s.url
+            ),
+            Vec::new(),
+            404,
+            "rerun recording of run",
+        ),
+        (
             "get",
             format!("{}/api/runs?status=done", s.url),
             Vec::new(),
@@ -893,6 +920,104 @@ fn a_workers_claims_are_checked_before_they_are_stored() {
         e["error"].as_str().unwrap().contains("no longer the run's"),
         "{e}"
     );
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+/// A worker's rerun recording is stored under its lease if it is an
+/// `.rrd` stream of a known protocol, listed, and handed back byte for
+/// byte as a download; what is refused leaves nothing behind.
+#[test]
+fn a_rerun_recording_is_stored_listed_and_downloaded_whole() {
+    let data = temp_dir("recording");
+    let s = Server::start(&data, 60, "127.0.0.1:0");
+    submit(&s, &["flat"], &[1], &[]);
+    let (run, lease) = claim(&s);
+    let put = |query: &str, lease: &str, body: &[u8]| {
+        call_with_lease(
+            &format!("{}/api/worker/runs/{run}/recording{query}", s.url),
+            &s.token("worker"),
+            lease,
+            body,
+        )
+    };
+    let rrd: Vec<u8> = b"RRF2"
+        .iter()
+        .copied()
+        .chain((0..5000u32).map(|i| i as u8))
+        .collect();
+    for (query, lease, body, status, needle) in [
+        (
+            "?protocol=fixed_speed&speed=1",
+            lease.as_str(),
+            &b"{}"[..],
+            422,
+            "body: not a rerun recording",
+        ),
+        (
+            "?protocol=moonwalk&speed=1",
+            lease.as_str(),
+            &rrd[..],
+            422,
+            "protocol: `moonwalk`",
+        ),
+        (
+            "?speed=1",
+            lease.as_str(),
+            &rrd[..],
+            422,
+            "protocol: missing",
+        ),
+        (
+            "?protocol=fixed_speed&speed=fast",
+            lease.as_str(),
+            &rrd[..],
+            422,
+            "speed: `fast`",
+        ),
+        (
+            "?protocol=fixed_speed&speed=1",
+            "stale",
+            &rrd[..],
+            409,
+            "lease",
+        ),
+    ] {
+        let (got, text) = put(query, lease, body);
+        assert_eq!(got, status, "{query}: {text}");
+        assert!(text.contains(needle), "{query}: {text}");
+    }
+    let list = format!("{}/api/runs/{run}/recordings", s.url);
+    assert_eq!(
+        get_json(&list),
+        json!([]),
+        "a refused upload stores nothing"
+    );
+    let (status, text) = put("?protocol=fixed_speed&speed=1", &lease, &rrd);
+    assert_eq!(status, 200, "{text}");
+    let (status, text) = put("?protocol=forward_phase", &lease, &rrd[..100]);
+    assert_eq!(status, 200, "{text}");
+    assert_eq!(
+        get_json(&list),
+        json!([
+            {"protocol": "fixed_speed", "speed": 1.0, "bytes": rrd.len()},
+            {"protocol": "forward_phase", "speed": 0.0, "bytes": 100},
+        ])
+    );
+    let mut resp = agent()
+        .get(&format!(
+            "{}/api/runs/{run}/recording?protocol=fixed_speed&speed=1",
+            s.url
+        ))
+        .call()
+        .expect("the server answers");
+    assert_eq!(resp.status().as_u16(), 200);
+    assert_eq!(
+        resp.headers()["content-disposition"],
+        format!("attachment; filename=\"run-{run}-fixed_speed-1.rrd\"")
+    );
+    let mut got = Vec::new();
+    std::io::Read::read_to_end(&mut resp.body_mut().as_reader(), &mut got).unwrap();
+    assert_eq!(got, rrd, "the download is the upload");
     let _ = std::fs::remove_dir_all(&data);
 }
 

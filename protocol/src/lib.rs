@@ -298,6 +298,25 @@ pub struct GaitInfo {
     pub bytes: i64,
 }
 
+/// One rerun recording a run holds (`GET /api/runs/{id}/recordings`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RecordingInfo {
+    /// The protocol (`fixed_speed`, …).
+    pub protocol: String,
+    /// Commanded forward speed [m/s] (0 where the protocol draws commands).
+    pub speed: f64,
+    /// Size of the `.rrd` file [bytes].
+    pub bytes: i64,
+}
+
+/// Largest rerun recording a worker uploads and the server stores
+/// [bytes]. Measured: a 20 s episode of the planar G1 is 1.2 MB.
+pub const MAX_RECORDING_BYTES: usize = 32 * 1024 * 1024;
+
+/// The first bytes of an `.rrd` stream (rerun's `RRF2` framing; the server
+/// checks them without linking the rerun SDK).
+pub const RRD_MAGIC: &[u8; 4] = b"RRF2";
+
 /// The API's paths as clients build them. The server declares the same
 /// templates in its route annotations (utoipa takes literals there); a
 /// server test checks that every template here is a documented path of its
@@ -332,6 +351,15 @@ pub mod paths {
     pub fn run_gait(id: i64, protocol: &str, speed: f64) -> String {
         format!("{RUNS}/{id}/gait?protocol={protocol}&speed={speed}")
     }
+    /// `GET` the rerun recordings a run holds ([`crate::RecordingInfo`] each).
+    pub fn run_recordings(id: i64) -> String {
+        format!("{RUNS}/{id}/recordings")
+    }
+    /// `GET` one rerun recording of a run (an `.rrd` file): its protocol's
+    /// first episode at commanded speed `speed`.
+    pub fn run_recording(id: i64, protocol: &str, speed: f64) -> String {
+        format!("{RUNS}/{id}/recording?protocol={protocol}&speed={speed}")
+    }
     /// `POST` a claim.
     pub const WORKER_CLAIM: &str = "/api/worker/claim";
 
@@ -349,6 +377,8 @@ pub mod paths {
         Checkpoint,
         /// Upload (`PUT`) one evaluation episode's pose trace.
         Gait,
+        /// Upload (`PUT`) one evaluation episode's rerun recording.
+        Recording,
         /// The run succeeded.
         Complete,
         /// The attempt failed.
@@ -359,12 +389,13 @@ pub mod paths {
 
     impl RunAction {
         /// Every action.
-        pub const ALL: [RunAction; 8] = [
+        pub const ALL: [RunAction; 9] = [
             RunAction::Heartbeat,
             RunAction::Curve,
             RunAction::Episodes,
             RunAction::Checkpoint,
             RunAction::Gait,
+            RunAction::Recording,
             RunAction::Complete,
             RunAction::Fail,
             RunAction::Release,
@@ -378,6 +409,7 @@ pub mod paths {
                 RunAction::Episodes => "episodes",
                 RunAction::Checkpoint => "checkpoint",
                 RunAction::Gait => "gait",
+                RunAction::Recording => "recording",
                 RunAction::Complete => "complete",
                 RunAction::Fail => "fail",
                 RunAction::Release => "release",
@@ -400,6 +432,8 @@ pub mod paths {
             RUNS.to_string(),
             format!("{RUNS}/{{id}}/gaits"),
             format!("{RUNS}/{{id}}/gait"),
+            format!("{RUNS}/{{id}}/recordings"),
+            format!("{RUNS}/{{id}}/recording"),
             WORKER_CLAIM.to_string(),
         ];
         out.extend(

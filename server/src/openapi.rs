@@ -316,7 +316,7 @@ mod tests {
                 );
             }
         }
-        assert_eq!(ops, 29, "every operation of the router");
+        assert_eq!(ops, 32, "every operation of the router");
         // The lease header is documented where the checkpoint routes read it.
         let put = &doc["paths"]["/api/worker/runs/{id}/checkpoint"]["put"];
         assert!(

@@ -17,8 +17,8 @@ use locomotion::hardware::Recovery;
 use locomotion::metrics::EpisodeRecord;
 use locomotion::run::{RunSpec, UpdateLog};
 use protocol::{
-    Claim, EpisodeRow, GaitInfo, HeartbeatReply, Progress, RunInfo, RunStatus, StudyInfo,
-    Submitted, TraversalRow,
+    Claim, EpisodeRow, GaitInfo, HeartbeatReply, Progress, RecordingInfo, RunInfo, RunStatus,
+    StudyInfo, Submitted, TraversalRow,
 };
 use serde_json::Value;
 use sqlx::sqlite::{
@@ -1291,6 +1291,107 @@ impl Store {
             Some(r) => Ok(r.try_get("data")?),
             None => Err(ServerError::not_found(
                 "gait trace of run",
+                format!("{id} ({protocol} at {speed} m/s)"),
+            )),
+        }
+    }
+
+    /// Stores one evaluation episode's rerun recording of run `id` under
+    /// its lease: the first episode of `protocol` at commanded speed
+    /// `speed`, replacing the one stored for them (a re-evaluation after a
+    /// lost lease records it again). The body must be an `.rrd` stream;
+    /// the server checks its framing's magic bytes only (it does not link
+    /// the rerun SDK).
+    pub async fn save_recording(
+        &self,
+        id: i64,
+        lease: &str,
+        protocol: &str,
+        speed: f64,
+        body: &[u8],
+    ) -> Result<RecordingInfo> {
+        if !locomotion::run::Protocol::NAMES.contains(&protocol) {
+            return Err(ServerError::invalid(
+                "protocol",
+                format!("`{protocol}` is not an evaluation protocol"),
+            ));
+        }
+        if !body.starts_with(protocol::RRD_MAGIC) {
+            return Err(ServerError::invalid(
+                "body",
+                "not a rerun recording (an .rrd stream begins with RRF2)",
+            ));
+        }
+        let dir = self.artifacts.join(format!("run-{id}"));
+        let path = dir.join(format!("recording-{protocol}-{speed}.rrd"));
+        write_tx!(self, |tx| {
+            Self::check_lease(tx, id, lease).await?;
+            std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
+            // Written beside, then renamed: a reader never sees half a file.
+            let tmp = path.with_extension("partial");
+            std::fs::write(&tmp, body).map_err(|e| ServerError::io(&tmp, e))?;
+            std::fs::rename(&tmp, &path).map_err(|e| ServerError::io(&path, e))?;
+            sqlx::query(
+                "INSERT INTO recordings (run_id, protocol, speed, path, bytes, created_at) \
+                 VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (run_id, protocol, speed) DO UPDATE SET \
+                 path = excluded.path, bytes = excluded.bytes, created_at = excluded.created_at",
+            )
+            .bind(id)
+            .bind(protocol)
+            .bind(speed)
+            .bind(path.display().to_string())
+            .bind(body.len() as i64)
+            .bind(self.clock.now_s())
+            .execute(&mut **tx)
+            .await?;
+            Ok(())
+        })?;
+        Ok(RecordingInfo {
+            protocol: protocol.into(),
+            speed,
+            bytes: body.len() as i64,
+        })
+    }
+
+    /// The rerun recordings run `id` holds, by protocol and speed.
+    pub async fn recordings(&self, id: i64) -> Result<Vec<RecordingInfo>> {
+        self.run(id).await?;
+        let rows = sqlx::query(
+            "SELECT protocol, speed, bytes FROM recordings WHERE run_id = ? \
+             ORDER BY protocol, speed",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(RecordingInfo {
+                    protocol: r.try_get("protocol")?,
+                    speed: r.try_get("speed")?,
+                    bytes: r.try_get("bytes")?,
+                })
+            })
+            .collect()
+    }
+
+    /// One rerun recording of run `id`: the bytes of its `.rrd` file.
+    pub async fn recording(&self, id: i64, protocol: &str, speed: f64) -> Result<Vec<u8>> {
+        self.run(id).await?;
+        let row = sqlx::query(
+            "SELECT path FROM recordings WHERE run_id = ? AND protocol = ? AND speed = ?",
+        )
+        .bind(id)
+        .bind(protocol)
+        .bind(speed)
+        .fetch_optional(&self.pool)
+        .await?;
+        match row {
+            Some(r) => {
+                let p: String = r.try_get("path")?;
+                std::fs::read(&p).map_err(|e| ServerError::io(Path::new(&p), e))
+            }
+            None => Err(ServerError::not_found(
+                "rerun recording of run",
                 format!("{id} ({protocol} at {speed} m/s)"),
             )),
         }

@@ -198,7 +198,12 @@ fn abnormal_end(status: ExitStatus, tail: &[String]) -> String {
 
 /// The attempt process's side: watches stdin for `stop` (and for the
 /// worker's end, on which it exits at once), and carries the claim out.
-pub fn attempt_main(file: &AttemptFile, token: &str, stop: Arc<AtomicBool>) -> Result<()> {
+pub fn attempt_main(
+    file: &AttemptFile,
+    token: &str,
+    stop: Arc<AtomicBool>,
+    recorder: Option<crate::Recorder>,
+) -> Result<()> {
     let watched = stop.clone();
     // Detached: it blocks in read_line until the process ends.
     std::thread::spawn(move || {
@@ -226,6 +231,7 @@ pub fn attempt_main(file: &AttemptFile, token: &str, stop: Arc<AtomicBool>) -> R
         poll: Duration::from_millis(500),
         exit_when_idle: true,
         attempts: None,
+        recorder,
     };
     let client = Client::new(&config.server, &config.token);
     work(&client, &config, &file.claim, &stop)

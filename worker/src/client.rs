@@ -196,6 +196,26 @@ impl Client {
         self.put_body(run, RunAction::Gait, "", lease, "application/json", trace)
     }
 
+    /// Uploads one evaluation episode's rerun recording (`.rrd` bytes), the
+    /// first episode of `protocol` at commanded speed `speed`.
+    pub fn put_recording(
+        &self,
+        run: i64,
+        lease: &str,
+        protocol: &str,
+        speed: f64,
+        rrd: &[u8],
+    ) -> Result<()> {
+        self.put_body(
+            run,
+            RunAction::Recording,
+            &format!("?protocol={protocol}&speed={speed}"),
+            lease,
+            "application/octet-stream",
+            rrd,
+        )
+    }
+
     /// `PUT`s `body` to `action` of run `run` (with `query` appended), the
     /// lease in its header rather than in the body, which is the file.
     fn put_body(

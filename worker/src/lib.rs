@@ -23,6 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use locomotion::metrics::EpisodeRecord;
+use locomotion::rollout::Rollout;
 use locomotion::run::{self, Checkpointed, RunDir, RunSpec, UpdateLog};
 use locomotion::spec::CommandSet;
 use protocol::{Claim, EpisodeRow};
@@ -50,7 +51,15 @@ pub struct WorkerConfig {
     /// Train each claimed run in a process of its own started so (see
     /// [`attempt`]); None trains it in this process.
     pub attempts: Option<attempt::AttemptCommand>,
+    /// Writes rerun recordings, for runs whose scale asks for them
+    /// (`rerun_recording`); None where this build has none.
+    pub recorder: Option<Recorder>,
 }
+
+/// Encodes an evaluation episode as a rerun recording (the bytes of an
+/// `.rrd` file). The `pdwlab` binary gives one when built with its `rerun`
+/// feature; the worker itself stays free of the rerun SDK.
+pub type Recorder = fn(&Rollout) -> std::result::Result<Vec<u8>, String>;
 
 /// Why the worker loop ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -258,6 +267,14 @@ fn train_and_evaluate(
     stop: &AtomicBool,
     signals: &Signals,
 ) -> Result<Attempt> {
+    if spec.scale.rerun_recording && config.recorder.is_none() {
+        // Before any training: the recording is asked for and cannot be made.
+        return Err(WorkerError::Run(locomotion::LocoError::Spec {
+            at: "scale".into(),
+            key: "rerun_recording".into(),
+            problem: "this worker's pdwlab was built without rerun recordings; build it with `cargo build --release --features rerun`, or set rerun_recording=false".into(),
+        }));
+    }
     let pending: Mutex<Vec<UpdateLog>> = Mutex::new(Vec::new());
     let upload_error: Mutex<Option<WorkerError>> = Mutex::new(None);
     let mut last_flush = Instant::now();
@@ -332,7 +349,10 @@ fn train_and_evaluate(
             config.threads,
             spec.seed,
             None,
-            spec.scale.gait_trace,
+            run::Capture {
+                gait: spec.scale.gait_trace,
+                rollout: spec.scale.rerun_recording,
+            },
         )?;
         // The summaries become the records (their stride bins are the bulk).
         let rows: Vec<EpisodeRow<EpisodeRecord>> = std::mem::take(&mut report.records)
@@ -361,6 +381,20 @@ fn train_and_evaluate(
                     protocol.name(),
                     bytes.len(),
                     locomotion::gait::MAX_TRACE_BYTES
+                );
+            }
+        }
+        if let (Some(rollout), Some(encode)) = (report.rollout.take(), config.recorder) {
+            let bytes = encode(&rollout)
+                .map_err(|e| locomotion::LocoError::Unsupported(format!("rerun recording: {e}")))?;
+            if bytes.len() <= protocol::MAX_RECORDING_BYTES {
+                client.put_recording(run_id, lease, protocol.name(), protocol.speed(), &bytes)?;
+            } else {
+                tracing::warn!(
+                    "run {run_id}: the {} rerun recording is {} bytes, over the {} the server takes; not sent",
+                    protocol.name(),
+                    bytes.len(),
+                    protocol::MAX_RECORDING_BYTES
                 );
             }
         }

@@ -12,6 +12,21 @@ use serde_json::{Value, json};
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_pdwlab");
 
+/// Runs the binary with `args` under `RUST_LOG=rust_log`: (succeeded,
+/// stdout, stderr).
+pub fn pdwlab_logged(args: &[&str], rust_log: &str) -> (bool, String, String) {
+    let out = Command::new(BIN)
+        .args(args)
+        .env("RUST_LOG", rust_log)
+        .output()
+        .expect("the pdwlab binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 pub fn forward_toml() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/forward.toml")
 }

@@ -8,7 +8,7 @@ use crate::store::RunFilter;
 use axum::extract::{Query, State};
 use axum::response::IntoResponse;
 use axum::response::Response;
-use protocol::{ApiError, EpisodeRow, GaitInfo, RunInfo, RunStatus};
+use protocol::{ApiError, EpisodeRow, GaitInfo, RecordingInfo, RunInfo, RunStatus};
 use serde::Deserialize;
 use std::sync::Arc;
 use utoipa_axum::router::OpenApiRouter;
@@ -25,6 +25,8 @@ pub(super) fn routes() -> OpenApiRouter<Arc<AppState>> {
         .routes(routes!(run_episodes))
         .routes(routes!(run_gaits))
         .routes(routes!(run_gait))
+        .routes(routes!(run_recordings))
+        .routes(routes!(run_recording))
 }
 
 #[derive(Deserialize)]
@@ -181,10 +183,30 @@ pub(super) async fn run_gaits(
     Ok(axum::Json(s.store.gaits(id).await?).into_response())
 }
 
+/// Which evaluation episode of a run: `?protocol=NAME&speed=V` (a pose
+/// trace, a recording).
 #[derive(Deserialize)]
-pub(super) struct GaitQuery {
+pub(super) struct EpisodeQuery {
     protocol: Option<String>,
     speed: Option<String>,
+}
+
+impl EpisodeQuery {
+    /// The protocol (required) and the commanded speed (0 by default).
+    pub(super) fn parse(self) -> Result<(String, f64)> {
+        let protocol = self
+            .protocol
+            .ok_or_else(|| ServerError::invalid("protocol", "missing: ?protocol=NAME"))?;
+        let speed = match self.speed.as_deref() {
+            None => 0.0,
+            Some(v) => v
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| ServerError::invalid("speed", format!("`{v}` is not a number")))?,
+        };
+        Ok((protocol, speed))
+    }
 }
 
 #[utoipa::path(
@@ -204,22 +226,67 @@ pub(super) async fn run_gait(
     State(s): Shared,
     _read: ReadAccess,
     RunId(id): RunId,
-    Query(q): Query<GaitQuery>,
+    Query(q): Query<EpisodeQuery>,
 ) -> Result<Response> {
-    let protocol = q
-        .protocol
-        .ok_or_else(|| ServerError::invalid("protocol", "missing: ?protocol=NAME"))?;
-    let speed = match q.speed.as_deref() {
-        None => 0.0,
-        Some(v) => v
-            .parse::<f64>()
-            .ok()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| ServerError::invalid("speed", format!("`{v}` is not a number")))?,
-    };
+    let (protocol, speed) = q.parse()?;
     let bytes = s.store.gait(id, &protocol, speed).await?;
     Ok((
         [(axum::http::header::CONTENT_TYPE, "application/json")],
+        bytes,
+    )
+        .into_response())
+}
+
+#[utoipa::path(
+    get, path = "/api/runs/{id}/recordings", tag = "runs",
+    params(("id" = i64, Path, description = "Run id", minimum = 1)),
+    responses(
+        (status = 200, description = "The rerun recordings the run holds: the first evaluation episode of each protocol and speed, where its scale set `rerun_recording`", body = Vec<RecordingInfo>),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
+pub(super) async fn run_recordings(
+    State(s): Shared,
+    _read: ReadAccess,
+    RunId(id): RunId,
+) -> Result<Response> {
+    Ok(axum::Json(s.store.recordings(id).await?).into_response())
+}
+
+#[utoipa::path(
+    get, path = "/api/runs/{id}/recording", tag = "runs",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("protocol" = String, Query, description = "Evaluation protocol (`fixed_speed`, `forward_phase`, …)"),
+        ("speed" = Option<f64>, Query, description = "Commanded speed [m/s] (0, the default, where the protocol draws commands)"),
+    ),
+    responses(
+        (status = 200, description = "The `.rrd` file, for the rerun viewer (`rerun FILE.rrd`)", content_type = "application/octet-stream", body = Vec<u8>),
+        (status = 404, description = "No such run or recording", body = ApiError),
+    ),
+    security((), ("submit" = []), ("worker" = []))
+)]
+pub(super) async fn run_recording(
+    State(s): Shared,
+    _read: ReadAccess,
+    RunId(id): RunId,
+    Query(q): Query<EpisodeQuery>,
+) -> Result<Response> {
+    let (protocol, speed) = q.parse()?;
+    let bytes = s.store.recording(id, &protocol, speed).await?;
+    // The name is ours (a protocol the store accepted, a number): safe in
+    // the header.
+    let disposition = format!("attachment; filename=\"run-{id}-{protocol}-{speed}.rrd\"");
+    let disposition = axum::http::HeaderValue::from_str(&disposition)
+        .map_err(|_| ServerError::invalid("protocol", "not a header-safe name"))?;
+    Ok((
+        [
+            (
+                axum::http::header::CONTENT_TYPE,
+                axum::http::HeaderValue::from_static("application/octet-stream"),
+            ),
+            (axum::http::header::CONTENT_DISPOSITION, disposition),
+        ],
         bytes,
     )
         .into_response())

@@ -13,7 +13,7 @@ use axum::response::IntoResponse;
 use axum::response::Response;
 use protocol::{
     ApiError, Claim, ClaimRequest, CurveBatch, EpisodeBatch, FailRequest, GaitInfo, HeartbeatReply,
-    LEASE_HEADER, Lease, RunInfo,
+    LEASE_HEADER, Lease, RecordingInfo, RunInfo,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -39,6 +39,9 @@ pub(super) fn routes(checkpoint_limit: usize) -> OpenApiRouter<Arc<AppState>> {
         .routes(worker_only(routes!(put_gait).layer(DefaultBodyLimit::max(
             locomotion::gait::MAX_TRACE_BYTES,
         ))))
+        .routes(worker_only(
+            routes!(put_recording).layer(DefaultBodyLimit::max(protocol::MAX_RECORDING_BYTES)),
+        ))
         .routes(worker_only(routes!(complete)))
         .routes(worker_only(routes!(fail)))
         .routes(worker_only(routes!(release)))
@@ -263,6 +266,36 @@ pub(super) async fn put_gait(
 ) -> Result<Response> {
     let lease = lease_header(&headers)?;
     let info = s.store.save_gait(id, &lease, &body).await?;
+    Ok(axum::Json(info).into_response())
+}
+
+#[utoipa::path(
+    put, path = "/api/worker/runs/{id}/recording", tag = "worker",
+    params(
+        ("id" = i64, Path, description = "Run id", minimum = 1),
+        ("x-pdwlab-lease" = String, Header, description = "The claim's lease (`protocol::LEASE_HEADER`)"),
+        ("protocol" = String, Query, description = "The evaluation protocol whose first episode this is"),
+        ("speed" = Option<f64>, Query, description = "Its commanded speed [m/s] (0, the default, where the protocol draws commands)"),
+    ),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "One evaluation episode's rerun recording (an `.rrd` stream), at most 32 MiB; it replaces the run's recording of the same protocol and speed"),
+    responses(
+        (status = 200, description = "Stored", body = RecordingInfo),
+    ),
+    security(("worker" = []))
+)]
+pub(super) async fn put_recording(
+    State(s): Shared,
+    headers: HeaderMap,
+    RunId(id): RunId,
+    Query(q): Query<super::runs::EpisodeQuery>,
+    body: Bytes,
+) -> Result<Response> {
+    let lease = lease_header(&headers)?;
+    let (protocol, speed) = q.parse()?;
+    let info = s
+        .store
+        .save_recording(id, &lease, &protocol, speed, &body)
+        .await?;
     Ok(axum::Json(info).into_response())
 }
 
