@@ -754,9 +754,28 @@ pub fn evaluate(
     trace: Option<&mut dyn Write>,
     capture: Capture,
 ) -> Result<EvalReport> {
+    let spec = RunDir::new(dir).read_spec()?;
+    evaluate_as(
+        &spec, dir, protocol, episodes, threads, seed, trace, capture,
+    )
+}
+
+/// [`evaluate`] with `spec` in place of the run's own `run.json` (the same
+/// checkpoint under another engine, for the cross-engine check: `pdwlab
+/// bench engines`). The spec's task must be the checkpoint's.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_as(
+    spec: &RunSpec,
+    dir: &Path,
+    protocol: Protocol,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    trace: Option<&mut dyn Write>,
+    capture: Capture,
+) -> Result<EvalReport> {
     let mut trace = trace;
     let rd = RunDir::new(dir);
-    let spec = rd.read_spec()?;
     if !rd.checkpoint().exists() {
         return Err(LocoError::Unsupported(format!(
             "{}: no checkpoint yet; train the run first",
@@ -779,7 +798,7 @@ pub fn evaluate(
         });
     }
     let (mut env, mut policy) = evaluation_setup(
-        &spec,
+        spec,
         &rd,
         protocol,
         episodes,

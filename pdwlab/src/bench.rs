@@ -106,3 +106,121 @@ pub(crate) fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
+
+/// One engine's evaluation in the cross-engine check.
+#[derive(Serialize)]
+struct EngineEval {
+    engine: &'static str,
+    survival: f64,
+    tracking_error: f64,
+    mean_speed: f64,
+    cot: Option<f64>,
+    cot_pos: Option<f64>,
+    cot_neg: Option<f64>,
+    gait_symmetry: Option<f64>,
+    step_events: f64,
+}
+
+/// CoT may differ by this fraction between the engines on one walking
+/// policy (issue 20: half the paper's smallest effect is ~3 %).
+pub const ENGINES_COT_TOLERANCE: f64 = 0.01;
+/// Step events per episode may differ by this fraction.
+pub const ENGINES_STEP_TOLERANCE: f64 = 0.03;
+
+/// The cross-engine gait check: one checkpoint of a sagittal robot
+/// evaluated in the planar engine and in rapier, the same episodes
+/// (commands and initial states from `seed`), and how far apart they walk.
+pub fn engines(
+    run: &std::path::Path,
+    speed: f64,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    use locomotion::run::{self, Capture, Protocol, RunDir};
+    let spec = RunDir::new(run).read_spec()?;
+    let mut out = Vec::new();
+    for engine in [Engine::Planar, Engine::Rapier] {
+        let mut s = spec.clone();
+        s.scale.engine = engine;
+        let r = run::evaluate_as(
+            &s,
+            run,
+            Protocol::FixedSpeed(speed),
+            episodes,
+            threads,
+            seed,
+            None,
+            Capture::default(),
+        )?;
+        out.push(EngineEval {
+            engine: engine.name(),
+            survival: r.survival,
+            tracking_error: r.tracking_error,
+            mean_speed: r.mean_speed,
+            cot: r.cot,
+            cot_pos: r.cot_pos,
+            cot_neg: r.cot_neg,
+            gait_symmetry: r.gait_symmetry,
+            step_events: r.step_events,
+        });
+    }
+    let rel = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) if a != 0.0 => Some((b - a) / a),
+        _ => None,
+    };
+    let (p, r) = (&out[0], &out[1]);
+    let d_cot = rel(p.cot, r.cot);
+    let d_steps = rel(Some(p.step_events), Some(r.step_events));
+    let agree = d_cot.is_some_and(|d| d.abs() <= ENGINES_COT_TOLERANCE)
+        && d_steps.is_some_and(|d| d.abs() <= ENGINES_STEP_TOLERANCE);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "run": run.display().to_string(), "speed": speed, "episodes": episodes,
+                "engines": out, "cot_change": d_cot, "step_events_change": d_steps,
+                "symmetry_change": rel(p.gait_symmetry, r.gait_symmetry),
+                "speed_change": rel(Some(p.mean_speed), Some(r.mean_speed)),
+                "agree": agree,
+            })
+        );
+        return Ok(());
+    }
+    let o = |v: Option<f64>, d: usize| v.map_or("-".into(), |x| format!("{x:.d$}"));
+    println!(
+        "{} at {speed} m/s, {episodes} episodes (seed {seed}):",
+        run.display()
+    );
+    for e in &out {
+        println!(
+            "{:>7}: survival {:.2}, tracking error {:.3} m/s, speed {:.3} m/s, CoT {} (+{} / −{}), symmetry {}, step events {:.1}",
+            e.engine,
+            e.survival,
+            e.tracking_error,
+            e.mean_speed,
+            o(e.cot, 3),
+            o(e.cot_pos, 3),
+            o(e.cot_neg, 3),
+            o(e.gait_symmetry, 2),
+            e.step_events
+        );
+    }
+    let pct = |d: Option<f64>| d.map_or("-".into(), |x| format!("{:+.1} %", 100.0 * x));
+    println!(
+        "rapier against planar: CoT {}, step events {}, symmetry {}, speed {} — {} (CoT within {} %, step events within {} %)",
+        pct(d_cot),
+        pct(d_steps),
+        pct(rel(p.gait_symmetry, r.gait_symmetry)),
+        pct(rel(Some(p.mean_speed), Some(r.mean_speed))),
+        if agree {
+            "the engines agree"
+        } else {
+            "the engines disagree"
+        },
+        100.0 * ENGINES_COT_TOLERANCE,
+        100.0 * ENGINES_STEP_TOLERANCE
+    );
+    Ok(())
+}

@@ -361,6 +361,30 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The cross-engine gait check: one checkpoint of a sagittal robot
+    /// evaluated in the planar engine and in rapier on the same episodes,
+    /// and how far apart they walk (CoT within 1 %, step events within 3 %
+    /// is agreement).
+    Engines {
+        /// Run directory written by `pdwlab train` (a planar-capable robot).
+        #[arg(long)]
+        run: PathBuf,
+        /// Commanded forward speed [m/s].
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Episodes per engine.
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Seed of the evaluation episodes.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Learning check: PPO on Pendulum-v1 or its no-velocity variant.
     Learn {
         /// pendulum or pendulum-novel.
@@ -701,6 +725,16 @@ fn main() -> Result<()> {
                 engine,
                 json,
             } => bench::sim(&robot, envs, threads, seconds, control_steps, &engine, json),
+            BenchCommand::Engines {
+                run,
+                speed,
+                episodes,
+                threads,
+                seed,
+                json,
+            } => with_threads(threads, || {
+                bench::engines(&run, speed, episodes, threads, seed, json)
+            }),
             BenchCommand::Learn {
                 task,
                 policy,

@@ -255,6 +255,29 @@ fn train_then_eval_at_smoke_scale() {
     for k in ["survival", "tracking_error", "mean_speed", "distance"] {
         assert!(v[k].is_number(), "{k} in {out}");
     }
+    // The cross-engine check evaluates the same checkpoint in both engines.
+    let (ok, out, err) = pdwlab(&[
+        "bench",
+        "engines",
+        "--run",
+        run_s,
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v = json(&out);
+    let engines: Vec<&str> = v["engines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["engine"].as_str().unwrap())
+        .collect();
+    assert_eq!(engines, ["planar", "rapier"], "{out}");
+    assert!(
+        v["agree"].is_boolean() && v["cot_change"].is_number(),
+        "{out}"
+    );
     // The same episodes as hardware traversal logs, read back by the
     // distance recovery (a smoke policy falls at once: no steady segment to
     // trim, so none is).
