@@ -579,6 +579,9 @@ async function viewRun(root, id) {
       : el("p", {}, "No recorded episodes (the scale key gait_trace is off, or the run is not evaluated yet)."),
     el("h3", {}, "Rerun recordings"),
     recordings.length
+      ? el("p", {}, "Each protocol's first episode in full (bodies, contact forces, velocities, reward terms, joint power, running CoT); open a file with rerun FILE.rrd.")
+      : "",
+    recordings.length
       ? el(
           "ul",
           { id: "recordings" },
@@ -596,7 +599,7 @@ async function viewRun(root, id) {
                 },
                 `${r.protocol}${Number(r.speed) ? ` at ${r.speed} m/s` : ""}`,
               ),
-              ` (${num(r.bytes / 1e6, 1)} MB): the first episode in full — bodies, contact forces, velocities, reward terms, joint power, running CoT; open it with rerun FILE.rrd`,
+              ` (${num(r.bytes / 1e6, 1)} MB)`,
             ),
           ),
         )

@@ -179,6 +179,14 @@ try {
     for (const p of ["fixed_speed", "forward_phase", "push_recovery"]) {
       check(protocols.includes(p), `the run page's evaluation has ${p} episodes (${protocols.join(", ")})`);
     }
+    // The rerun recordings the run holds, one download link each (none in
+    // this build's study: the feature is off in the default build).
+    const recordings = await json(`/api/runs/${run}/recordings`);
+    const links = await page.$$eval("#recordings a", (as) => as.map((a) => a.getAttribute("href")));
+    check(
+      links.length === recordings.length && recordings.every((r) => links.includes(`/api/runs/${run}/recording?protocol=${r.protocol}&speed=${r.speed}`)),
+      `one download link per rerun recording (${recordings.length})`,
+    );
     // The stride viewer: one per recorded episode; it plays, the slider
     // seeks, and the feet drawn in contact are the recorded ones.
     const gaits = await json(`/api/runs/${run}/gaits`);
