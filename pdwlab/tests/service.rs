@@ -230,8 +230,6 @@ fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
     reaper.0[0].wait().unwrap();
     let at_kill = get_json(&format!("{}/api/runs/{run}", s.url));
     assert_eq!(at_kill["status"], "running", "{at_kill}");
-    let checkpoint = at_kill["checkpoint_update"].as_i64().unwrap();
-    assert!((checkpoint as u64) < updates, "{at_kill}");
     // The lease is 2 s and the sweep runs every 0.5 s; the limit is wide
     // for a loaded machine, and a failure prints what the run and the
     // killed worker said.
@@ -246,6 +244,18 @@ fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
                 log_tail(&data.join("w1.log"), 30)
             )
         },
+    );
+    // The resume point is the checkpoint the server holds once the lease
+    // has lapsed: the killed worker's training process learns of its
+    // worker's end from its stdin and may upload one more checkpoint
+    // before it exits (it still holds the lease); after the lapse nothing
+    // more is accepted.
+    let requeued = get_json(&format!("{}/api/runs/{run}", s.url));
+    let checkpoint = requeued["checkpoint_update"].as_i64().unwrap();
+    assert!((checkpoint as u64) < updates, "{requeued}");
+    assert!(
+        checkpoint >= at_kill["checkpoint_update"].as_i64().unwrap(),
+        "{requeued}"
     );
     reaper
         .0
