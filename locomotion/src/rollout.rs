@@ -11,7 +11,7 @@ use crate::error::{LocoError, Result};
 use crate::gait::{gravity_tilt_deg, world_frames};
 use crate::reward::{NUM_TERMS, term_names};
 use crate::task::{COT_MASS, G, LocomotionEnv};
-use sim::math::{M3, Transform, V3};
+use sim::math::{Transform, V3};
 use sim::robot::Shape;
 
 /// Shortest path [m] over which the running CoT is reported: the
@@ -180,31 +180,4 @@ impl RolloutRecorder {
         });
         Ok(())
     }
-}
-
-/// A rotation whose z axis is the unit vector `z` (for shapes drawn along
-/// z, such as rerun's capsules): rows of the matrix that maps the shape's
-/// frame into its parent's.
-pub fn frame_with_z(z: V3) -> M3 {
-    // Any axis not parallel to z, made orthogonal to it.
-    let helper = if z[0].abs() < 0.9 {
-        [1.0, 0.0, 0.0]
-    } else {
-        [0.0, 1.0, 0.0]
-    };
-    let cross = |a: V3, b: V3| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let unit = |v: V3| {
-        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        v.map(|x| x / n)
-    };
-    let x = unit(cross(helper, z));
-    let y = cross(z, x);
-    // Columns x, y, z.
-    [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]]
 }

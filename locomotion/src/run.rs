@@ -872,31 +872,26 @@ pub fn evaluate_as(
             )
             .map_err(|e| io(Path::new("trace"), e))?;
         }
-        if let Some(p) = poses.as_mut()
-            && records[0].is_none()
-            && !out.ended()[0]
-        {
-            // The step that ends the episode already holds the reset pose.
-            p.record(&env, 0)?;
-        }
-        if let Some(p) = full.as_mut()
-            && records[0].is_none()
-            && !out.ended()[0]
-        {
-            p.record(&env, 0)?;
+        // Environment 0's first episode; the step that ends it already
+        // holds the reset pose.
+        if records[0].is_none() && !out.ended()[0] {
+            if let Some(p) = poses.as_mut() {
+                p.record(&env, 0)?;
+            }
+            if let Some(p) = full.as_mut() {
+                p.record(&env, 0)?;
+            }
         }
         for e in env.take_finished() {
             let i = e.env;
             if records[i].is_none() {
-                if i == 0
-                    && let Some(p) = poses.as_mut()
-                {
-                    p.trace.fell = e.terminated;
-                }
-                if i == 0
-                    && let Some(p) = full.as_mut()
-                {
-                    p.rollout.fell = e.terminated;
+                if i == 0 {
+                    if let Some(p) = poses.as_mut() {
+                        p.trace.fell = e.terminated;
+                    }
+                    if let Some(p) = full.as_mut() {
+                        p.rollout.fell = e.terminated;
+                    }
                 }
                 records[i] = Some(e);
             }

@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use locomotion::rollout::{Rollout, frame_with_z};
+use locomotion::rollout::Rollout;
 use rerun::external::arrow::array::{
     ArrayRef, BooleanArray, Float64Array, StringArray, UInt64Array,
 };
@@ -35,7 +35,7 @@ use rerun::{
     AnyValues, Arrows3D, Boxes3D, Capsules3D, Color, Ellipsoids3D, RecordingStream,
     RecordingStreamBuilder, Scalars, TimeColumn, Transform3D, ViewCoordinates,
 };
-use sim::math::{M3, Transform};
+use sim::math::{M3, Transform, V3};
 use sim::robot::Shape;
 
 /// Length of a contact-force arrow per newton of force [m/N]: the G1's
@@ -81,6 +81,33 @@ fn float(x: f64) -> ArrayRef {
 }
 fn flag(b: bool) -> ArrayRef {
     Arc::new(BooleanArray::from(vec![b]))
+}
+
+/// A rotation whose z axis is the unit vector `z` (for shapes drawn along
+/// z, such as rerun's capsules): rows of the matrix that maps the shape's
+/// frame into its parent's.
+fn frame_with_z(z: V3) -> M3 {
+    // Any axis not parallel to z, made orthogonal to it.
+    let helper = if z[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let cross = |a: V3, b: V3| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let unit = |v: V3| {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|x| x / n)
+    };
+    let x = unit(cross(helper, z));
+    let y = cross(z, x);
+    // Columns x, y, z.
+    [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]]
 }
 
 /// Rerun's matrices are column-major; ours are rows.

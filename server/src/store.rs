@@ -1001,11 +1001,7 @@ impl Store {
                     ),
                 ));
             }
-            std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
-            // Written beside, then renamed: a reader never sees half a file.
-            let tmp = path.with_extension("partial");
-            std::fs::write(&tmp, bytes).map_err(|e| ServerError::io(&tmp, e))?;
-            std::fs::rename(&tmp, &path).map_err(|e| ServerError::io(&path, e))?;
+            write_whole(&path, bytes)?;
             sqlx::query(
                 "INSERT INTO artifacts (run_id, kind, \"update\", path, bytes, created_at) \
                  VALUES (?, 'checkpoint', ?, ?, ?, ?) ON CONFLICT (run_id, kind, \"update\") \
@@ -1326,11 +1322,7 @@ impl Store {
         let path = dir.join(format!("recording-{protocol}-{speed}.rrd"));
         write_tx!(self, |tx| {
             Self::check_lease(tx, id, lease).await?;
-            std::fs::create_dir_all(&dir).map_err(|e| ServerError::io(&dir, e))?;
-            // Written beside, then renamed: a reader never sees half a file.
-            let tmp = path.with_extension("partial");
-            std::fs::write(&tmp, body).map_err(|e| ServerError::io(&tmp, e))?;
-            std::fs::rename(&tmp, &path).map_err(|e| ServerError::io(&path, e))?;
+            write_whole(&path, body)?;
             sqlx::query(
                 "INSERT INTO recordings (run_id, protocol, speed, path, bytes, created_at) \
                  VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (run_id, protocol, speed) DO UPDATE SET \
@@ -1499,4 +1491,15 @@ fn episode_row(r: &SqliteRow) -> Result<EpisodeRow> {
         episode: r.try_get("episode")?,
         record: serde_json::from_str(&data).unwrap_or(Value::Null),
     })
+}
+
+/// Writes an artifact file (its directory created if need be) beside
+/// its place, then renames it there: a reader never sees half a file.
+fn write_whole(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| ServerError::io(dir, e))?;
+    }
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes).map_err(|e| ServerError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| ServerError::io(path, e))
 }

@@ -256,6 +256,21 @@ enum Attempt {
     Stopped,
 }
 
+/// Whether an evaluation artifact of `bytes` is within the server's
+/// `limit`; one over it is not sent (the run's episodes still are), and
+/// the log says so.
+fn fits(run_id: i64, protocol: run::Protocol, what: &str, bytes: &[u8], limit: usize) -> bool {
+    let ok = bytes.len() <= limit;
+    if !ok {
+        tracing::warn!(
+            "run {run_id}: the {} {what} is {} bytes, over the {limit} the server takes; not sent",
+            protocol.name(),
+            bytes.len()
+        );
+    }
+    ok
+}
+
 #[allow(clippy::too_many_arguments)]
 fn train_and_evaluate(
     client: &Client,
@@ -373,29 +388,27 @@ fn train_and_evaluate(
         if let Some(trace) = report.gait.take() {
             let bytes = serde_json::to_vec(&trace)
                 .map_err(|e| locomotion::LocoError::Unsupported(format!("gait trace: {e}")))?;
-            if bytes.len() <= locomotion::gait::MAX_TRACE_BYTES {
+            if fits(
+                run_id,
+                protocol,
+                "gait trace",
+                &bytes,
+                locomotion::gait::MAX_TRACE_BYTES,
+            ) {
                 client.put_gait(run_id, lease, &bytes)?;
-            } else {
-                tracing::warn!(
-                    "run {run_id}: the {} gait trace is {} bytes, over the {} the server takes; not sent",
-                    protocol.name(),
-                    bytes.len(),
-                    locomotion::gait::MAX_TRACE_BYTES
-                );
             }
         }
         if let (Some(rollout), Some(encode)) = (report.rollout.take(), config.recorder) {
             let bytes = encode(&rollout)
                 .map_err(|e| locomotion::LocoError::Unsupported(format!("rerun recording: {e}")))?;
-            if bytes.len() <= protocol::MAX_RECORDING_BYTES {
+            if fits(
+                run_id,
+                protocol,
+                "rerun recording",
+                &bytes,
+                protocol::MAX_RECORDING_BYTES,
+            ) {
                 client.put_recording(run_id, lease, protocol.name(), protocol.speed(), &bytes)?;
-            } else {
-                tracing::warn!(
-                    "run {run_id}: the {} rerun recording is {} bytes, over the {} the server takes; not sent",
-                    protocol.name(),
-                    bytes.len(),
-                    protocol::MAX_RECORDING_BYTES
-                );
             }
         }
         tracing::info!(
