@@ -135,6 +135,7 @@ impl RunSpec {
         c.learning_rate = self.scale.learning_rate;
         c.normalize_obs = self.scale.normalize_obs;
         c.entropy_coef = self.scale.entropy_coef;
+        c.init_std = self.scale.init_noise_std;
         c.symmetry = self.scale.symmetric().then_some(rl::ppo::SymmetryConfig {
             augment: self.scale.symmetry_augment,
             mirror_loss_coef: self.scale.mirror_loss_coef,
@@ -551,6 +552,17 @@ pub const WALK_SURVIVAL: f64 = 0.95;
 pub const WALK_TRACKING: f64 = 0.2;
 /// … and gait symmetry at least this.
 pub const WALK_SYMMETRY: f64 = 0.85;
+
+/// A forward-study policy walks like the paper's at a commanded speed when
+/// its episodes there survive at least this often …
+pub const FORWARD_WALK_SURVIVAL: f64 = 0.95;
+/// … with a sagittal tracking error [m/s] below this (the paper: 0.085 ±
+/// 0.005 for the baseline at 1.0 m/s) …
+pub const FORWARD_WALK_TRACKING: f64 = 0.10;
+/// … and gait symmetry at least this (the paper: 0.93–0.98 for every
+/// principal condition). Not the paper's rule: the bar a laptop study's
+/// policies must clear before their CoT is compared with the paper's.
+pub const FORWARD_WALK_SYMMETRY: f64 = 0.90;
 
 /// The phase protocol's commanded-speed range [m/s] (Sec. IV-D).
 pub const PHASE_SPEEDS: [f64; 2] = [0.4, 1.6];

@@ -222,6 +222,9 @@ settings! {
         normalize_obs: bool = false,
         /// PPO entropy coefficient (tab:impl_ppo: 0.01).
         entropy_coef: f64 = 0.01,
+        /// Initial action standard deviation of the policy (1.0, rsl_rl's
+        /// `init_noise_std`; the paper does not print it).
+        init_noise_std: f64 = 1.0,
         /// Not in the paper (0, off): over this last fraction of the
         /// updates the adaptive learning rate's KL target (0.01) shrinks
         /// linearly to zero, so that the policy settles before it is
@@ -546,6 +549,12 @@ impl Scale {
             return Err(bad(
                 "learning_rate",
                 format!("must be positive, got {}", self.learning_rate),
+            ));
+        }
+        if !(self.init_noise_std > 0.0 && self.init_noise_std.is_finite()) {
+            return Err(bad(
+                "init_noise_std",
+                format!("must be positive, got {}", self.init_noise_std),
             ));
         }
         if self.eval_speeds.is_empty() || self.eval_speeds.iter().any(|v| !v.is_finite()) {

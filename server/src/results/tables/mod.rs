@@ -8,6 +8,7 @@ pub(crate) mod forward;
 pub(crate) mod hardware;
 pub(crate) mod joints;
 pub(crate) mod omni;
+pub(crate) mod runs;
 #[cfg(test)]
 mod tests;
 pub(crate) mod tilt;
@@ -21,6 +22,7 @@ use crate::results::tables::joints::{joint_phase, work_share};
 use crate::results::tables::omni::{
     factorial, omni_direction, omni_forward, push_recovery, sim2real,
 };
+use crate::results::tables::runs::runs;
 use crate::results::tables::tilt::{permanent_tilt, tilt_sweep};
 use crate::results::{Inputs, Reads};
 use analysis::describe::mean_sd;
@@ -171,6 +173,16 @@ pub const TABLES: &[TableDef] = &[
          s.d. across seeds)",
         reads: Reads::Episodes,
         build: |c| summary(c.study, c.labels, c.groups(), c.speeds()),
+    },
+    TableDef {
+        name: "runs",
+        paper_names: &[],
+        description: "Every run on its own, per evaluation protocol and commanded speed (fixed speeds, \
+         forward-only): survival, tracking error, realised speed, CoT, CoT⁺, gait symmetry and \
+         step events, and whether the run walks like the paper's policies there (survival ≥ \
+         0.95, tracking error < 0.10 m/s, symmetry ≥ 0.90)",
+        reads: Reads::Episodes,
+        build: |c| runs(c.study, c.labels, c.inputs.episodes),
     },
     TableDef {
         name: "cot_vs_baseline",

@@ -1066,3 +1066,69 @@ fn omni_tables_read_the_forward_class_of_the_random_commands() {
     assert!(t.caption.contains("forward-only protocol"), "{}", t.caption);
     assert!(!t.caption.contains("AMP conditions"), "{}", t.caption);
 }
+
+#[test]
+fn runs_lists_every_run_per_protocol_and_says_which_walk_like_the_papers() {
+    // Seed 1 walks at 1.0 m/s (tracking 0.1 is not below 0.10: a second
+    // seed with a better tracking error walks); seed 2 limps (symmetry
+    // 0.6); the forward-only episodes of seed 1 make a row of their own.
+    let rec = |tracking: f64, symmetry: f64, fell: bool| {
+        typed(json!({
+            "terminated": fell, "tracking_error": tracking, "mean_speed": 0.95,
+            "cot": 0.5, "cot_pos": 0.3, "gait_symmetry": symmetry, "step_events": 40,
+        }))
+    };
+    let row = |seed, protocol: &str, speed, i, record| StudyEpisode {
+        condition: "flat".into(),
+        seed,
+        row: EpisodeRow {
+            protocol: protocol.into(),
+            speed,
+            episode: i,
+            record,
+        },
+    };
+    let eps = vec![
+        row(1, FIXED_SPEED, 1.0, 0, rec(0.08, 0.95, false)),
+        row(1, FIXED_SPEED, 1.0, 1, rec(0.06, 0.93, false)),
+        row(2, FIXED_SPEED, 1.0, 0, rec(0.05, 0.6, false)),
+        row(1, FORWARD_PHASE, 0.8, 0, rec(0.2, 0.95, true)),
+        row(1, PUSH_RECOVERY, 1.0, 0, rec(0.05, 0.95, false)),
+        row(1, FIXED_SPEED, 1.0, 2, rec(0.07, 0.94, false)),
+    ];
+    let inputs = Inputs {
+        episodes: &eps,
+        curves: &[],
+        tilts: &BTreeMap::new(),
+        factors: &BTreeMap::new(),
+        full: None,
+        tilt_pairs: &[],
+        amp_rewards: &BTreeMap::new(),
+        traversals: &[],
+    };
+    let t = build("runs", "forward", &labels(), &inputs).unwrap();
+    assert_eq!(t.rows.len(), 3, "{:?}", t.rows);
+    let (walker, phase, limper) = (&t.rows[0], &t.rows[1], &t.rows[2]);
+    assert_eq!(walker[1], Cell::Count(1));
+    assert_eq!(walker[2], Cell::Text("fixed speed".into()));
+    assert_eq!(walker[3], Cell::Number(1.0));
+    assert_eq!(walker[4], Cell::Count(3));
+    let Cell::Number(tracking) = walker[6] else {
+        panic!("{walker:?}")
+    };
+    assert!((tracking - 0.07).abs() < 1e-12);
+    assert_eq!(walker[11], Cell::Number(40.0));
+    assert_eq!(walker[12], Cell::Text("yes".into()));
+    assert_eq!(phase[2], Cell::Text("forward-only".into()));
+    assert_eq!(phase[3], Cell::Missing);
+    assert_eq!(phase[5], Cell::Number(0.0));
+    assert_eq!(phase[12], Cell::Text("no".into()));
+    assert_eq!(limper[1], Cell::Count(2));
+    assert_eq!(limper[12], Cell::Text("no".into()));
+    // A study with no evaluation episodes has no such table.
+    let none = Inputs {
+        episodes: &[],
+        ..inputs
+    };
+    assert!(build("runs", "forward", &labels(), &none).is_none());
+}

@@ -1,0 +1,111 @@
+//! Every trained policy on its own: the per-run table a study's means are
+//! made of, so that a reader sees which seeds walk like the paper's
+//! walkers (gait symmetry beside CoT, Sec. IV-D) before reading a mean.
+
+use crate::results::records::{FIXED_SPEED, FORWARD_PHASE, finite};
+use crate::results::reduce::mean;
+use crate::store::StudyEpisode;
+use analysis::report::{Cell, Column, Table};
+use locomotion::metrics::EpisodeRecord;
+use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
+use std::collections::BTreeMap;
+
+/// One run's episodes of one protocol at one commanded speed.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Block {
+    /// The fixed-speed protocol at this speed [mm/s].
+    Fixed(i64),
+    /// The forward-only protocol (v_x* ~ U(0.4, 1.6) m/s).
+    Phase,
+}
+
+/// Per run (condition, seed) and protocol: episode means of survival,
+/// tracking error, realised speed, CoT, CoT⁺, gait symmetry and step
+/// events, and whether the run walks like the paper's policies there.
+pub(crate) fn runs(
+    study: &str,
+    labels: &[(String, String)],
+    episodes: &[StudyEpisode],
+) -> Option<Table> {
+    let mut blocks: BTreeMap<(&str, u64, Block), Vec<&EpisodeRecord>> = BTreeMap::new();
+    for e in episodes {
+        let block = match e.row.protocol.as_str() {
+            FIXED_SPEED => Block::Fixed((e.row.speed * 1000.0).round() as i64),
+            FORWARD_PHASE => Block::Phase,
+            _ => continue,
+        };
+        blocks
+            .entry((e.condition.as_str(), e.seed, block))
+            .or_default()
+            .push(&e.row.record);
+    }
+    if blocks.is_empty() {
+        return None;
+    }
+    let mut rows = Vec::new();
+    for (id, label) in labels {
+        for ((_, seed, block), recs) in blocks.iter().filter(|((c, _, _), _)| c == id) {
+            let all = |k: fn(&EpisodeRecord) -> Option<f64>| -> Option<f64> {
+                mean(&recs.iter().filter_map(|r| finite(k(r))).collect::<Vec<_>>())
+            };
+            let survival = mean(&recs.iter().map(|r| r.survived()).collect::<Vec<_>>());
+            let tracking = all(|r| Some(r.metrics.tracking_error));
+            let symmetry = all(|r| r.metrics.gait_symmetry);
+            let walks = match (survival, tracking, symmetry) {
+                (Some(s), Some(t), Some(g)) => {
+                    s >= FORWARD_WALK_SURVIVAL
+                        && t < FORWARD_WALK_TRACKING
+                        && g >= FORWARD_WALK_SYMMETRY
+                }
+                _ => false,
+            };
+            let (protocol, speed) = match block {
+                Block::Fixed(mm) => ("fixed speed", Cell::Number(*mm as f64 / 1000.0)),
+                Block::Phase => ("forward-only", Cell::Missing),
+            };
+            let number = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
+            rows.push(vec![
+                Cell::Text(label.clone()),
+                Cell::Count(*seed as i64),
+                Cell::Text(protocol.into()),
+                speed,
+                Cell::Count(recs.len() as i64),
+                number(survival),
+                number(tracking),
+                number(all(|r| Some(r.summary.mean_speed))),
+                number(all(|r| r.metrics.cot)),
+                number(all(|r| r.metrics.cot_pos)),
+                number(symmetry),
+                number(all(|r| Some(r.summary.step_events as f64))),
+                Cell::Text(if walks { "yes" } else { "no" }.into()),
+            ]);
+        }
+    }
+    Some(Table {
+        name: format!("{study}_runs"),
+        caption: format!(
+            "{study}: every run under nominal dynamics, per evaluation protocol and commanded \
+             speed (episode means; CoT over episodes of at least 0.5 m). A run walks like the \
+             paper's policies where survival ≥ {FORWARD_WALK_SURVIVAL}, tracking error < \
+             {FORWARD_WALK_TRACKING} m/s and gait symmetry ≥ {FORWARD_WALK_SYMMETRY} (the \
+             paper's walkers: 0.085 m/s at 1.0 m/s, symmetry 0.93–0.98)"
+        ),
+        columns: vec![
+            Column::new("condition", "Condition", 0),
+            Column::new("seed", "Seed", 0),
+            Column::new("protocol", "Protocol", 0),
+            Column::new("speed", "$v^*$ [m/s]", 1),
+            Column::new("episodes", "Episodes", 0),
+            Column::new("survival", "Survival", 2),
+            Column::new("tracking_error", "$|v-v^*|$ [m/s]", 3),
+            Column::new("mean_speed", "$\\bar v$ [m/s]", 3),
+            Column::new("cot", "CoT", 3),
+            Column::new("cot_pos", "CoT$^+$", 3),
+            Column::new("gait_symmetry", "Symmetry", 2),
+            Column::new("step_events", "Steps", 1),
+            Column::new("walks", "Walks", 0),
+        ],
+        rows,
+        ..Default::default()
+    })
+}
