@@ -197,6 +197,92 @@ fn get_text(server: &str, path: &str) -> Result<String> {
     Ok(body)
 }
 
+/// What a study's `runs` table (as JSON) says of its policies: how many
+/// runs walk like the paper's at each commanded speed and protocol, and at
+/// all of them, per condition; and, unless every run does, that the CoT
+/// comparisons printed with it compare these policies, not walkers like the
+/// paper's. None for a table without the columns it reads.
+fn walker_statement(table: &serde_json::Value) -> Option<String> {
+    use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
+    let keys: Vec<&str> = table["columns"]
+        .as_array()?
+        .iter()
+        .map(|c| c["key"].as_str().unwrap_or(""))
+        .collect();
+    let at = |k: &str| keys.iter().position(|x| *x == k);
+    let (cond, seed, protocol, speed, walks) = (
+        at("condition")?,
+        at("seed")?,
+        at("protocol")?,
+        at("speed")?,
+        at("walks")?,
+    );
+    // (label, walking runs, runs) per protocol and speed, in the table's order.
+    let mut blocks: Vec<(String, usize, usize)> = Vec::new();
+    // (condition, seed) → walks in every block, in the table's order.
+    let mut runs: Vec<((String, String), bool)> = Vec::new();
+    for row in table["rows"].as_array()? {
+        let text = |i: usize| match &row[i] {
+            serde_json::Value::String(s) => s.clone(),
+            v => v.to_string(),
+        };
+        let label = match row[speed].as_f64() {
+            Some(v) => format!("{v} m/s"),
+            None => text(protocol),
+        };
+        let walked = row[walks].as_str() == Some("yes");
+        match blocks.iter_mut().find(|b| b.0 == label) {
+            Some(b) => {
+                b.1 += usize::from(walked);
+                b.2 += 1;
+            }
+            None => blocks.push((label, usize::from(walked), 1)),
+        }
+        let run = (text(cond), text(seed));
+        match runs.iter_mut().find(|r| r.0 == run) {
+            Some(r) => r.1 &= walked,
+            None => runs.push((run, walked)),
+        }
+    }
+    if runs.is_empty() {
+        return None;
+    }
+    let mut conditions: Vec<(&str, usize, usize)> = Vec::new();
+    for ((c, _), walked) in &runs {
+        match conditions.iter_mut().find(|x| x.0 == c) {
+            Some(x) => {
+                x.1 += usize::from(*walked);
+                x.2 += 1;
+            }
+            None => conditions.push((c, usize::from(*walked), 1)),
+        }
+    }
+    let all = runs.iter().filter(|r| r.1).count();
+    let mut out = format!(
+        "runs that walk like the paper's policies (survival ≥ {FORWARD_WALK_SURVIVAL}, \
+         tracking error < {FORWARD_WALK_TRACKING} m/s, gait symmetry ≥ {FORWARD_WALK_SYMMETRY}): {}; \
+         at all of them {all} of {} ({})",
+        blocks
+            .iter()
+            .map(|(l, w, n)| format!("{l} {w} of {n}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        runs.len(),
+        conditions
+            .iter()
+            .map(|(c, w, n)| format!("{c} {w} of {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if all < runs.len() {
+        out.push_str(
+            "\nthe CoT comparisons above compare these policies, not walkers like the paper's; \
+             each run's numbers: the `runs` table",
+        );
+    }
+    Some(out)
+}
+
 /// The options of a sweep submission.
 pub struct Sweep {
     /// Study file.
@@ -594,6 +680,16 @@ pub fn up(opts: Up) -> Result<()> {
                         println!("\n{what} (CSV):\n{t}");
                     }
                 }
+                if let Some(statement) = get_text(
+                    &url,
+                    &protocol::paths::study_table(sub.study, "runs", "json"),
+                )
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .and_then(|t| walker_statement(&t))
+                {
+                    println!("\n{statement}");
+                }
                 println!(
                     "see the results: {url}/   (runs: {url}{})",
                     protocol::paths::runs_of_study(sub.study)
@@ -623,4 +719,55 @@ pub fn up(opts: Up) -> Result<()> {
     let _ = tx.send(());
     let _ = rt.block_on(serving);
     outcome
+}
+
+#[cfg(test)]
+mod tests {
+    use super::walker_statement;
+    use serde_json::json;
+
+    #[test]
+    fn the_walker_statement_counts_runs_per_speed_and_at_every_speed() {
+        let columns: Vec<_> = ["condition", "seed", "protocol", "speed", "walks"]
+            .iter()
+            .map(|k| json!({"key": k}))
+            .collect();
+        let row = |c: &str, seed: i64, speed: Option<f64>, walks: &str| {
+            let protocol = if speed.is_some() {
+                "fixed speed"
+            } else {
+                "forward-only"
+            };
+            json!([c, seed, protocol, speed, walks])
+        };
+        let table = json!({
+            "columns": columns,
+            "rows": [
+                row("Flat", 1, Some(0.5), "yes"),
+                row("Flat", 1, Some(1.0), "yes"),
+                row("Flat", 1, None, "yes"),
+                row("Flat", 2, Some(0.5), "yes"),
+                row("Flat", 2, Some(1.0), "no"),
+                row("Flat", 2, None, "yes"),
+                row("Full", 1, Some(0.5), "no"),
+                row("Full", 1, Some(1.0), "no"),
+                row("Full", 1, None, "no"),
+            ],
+        });
+        let s = walker_statement(&table).unwrap();
+        assert!(
+            s.contains("0.5 m/s 2 of 3, 1 m/s 1 of 3, forward-only 2 of 3; at all of them 1 of 3 (Flat 1 of 2, Full 0 of 1)"),
+            "{s}"
+        );
+        assert!(
+            s.contains("compare these policies, not walkers like the paper's"),
+            "{s}"
+        );
+        // Every run walks: no warning.
+        let table = json!({"columns": columns, "rows": [row("Flat", 1, Some(1.0), "yes")]});
+        let s = walker_statement(&table).unwrap();
+        assert!(s.ends_with("at all of them 1 of 1 (Flat 1 of 1)"), "{s}");
+        // Not a runs table.
+        assert!(walker_statement(&json!({"columns": [], "rows": []})).is_none());
+    }
 }

@@ -66,6 +66,14 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         "{stdout}"
     );
     assert!(stdout.contains("pdwlab export --server"), "{stdout}");
+    // Smoke policies do not walk, and `up` says so.
+    assert!(
+        stdout.contains("runs that walk like the paper's policies")
+            && stdout
+                .contains("at all of them 0 of 4 (Flat (baseline) 0 of 2, Slope + VB + PW 0 of 2)")
+            && stdout.contains("not walkers like the paper's"),
+        "{stdout}"
+    );
     // The data survive the service: serve them again and read everything back.
     let s = Server::start(&data, 30, "127.0.0.1:0");
     let studies = get_json(&format!("{}/api/studies", s.url));

@@ -411,13 +411,22 @@ fn train_and_evaluate(
                 client.put_recording(run_id, lease, protocol.name(), protocol.speed(), &bytes)?;
             }
         }
+        // Gait symmetry beside CoT: a policy that limps is not the walker
+        // the paper compares.
+        let shown = |v: Option<f64>, digits: usize| {
+            v.map_or_else(|| "none".to_string(), |x| format!("{x:.digits$}"))
+        };
+        let at = match protocol {
+            run::Protocol::FixedSpeed(v) | run::Protocol::PushRecovery(v) => format!(" at {v} m/s"),
+            _ => String::new(),
+        };
         tracing::info!(
-            "run {run_id}: {} {} m/s: survival {:.2}, tracking error {:.3}, CoT {:?}",
+            "run {run_id}: {}{at}: survival {:.2}, tracking error {:.3} m/s, CoT {}, gait symmetry {}",
             protocol.name(),
-            protocol.speed(),
             report.survival,
             report.tracking_error,
-            report.cot
+            shown(report.cot, 3),
+            shown(report.gait_symmetry, 2),
         );
     }
     Ok(Attempt::Finished)
