@@ -423,31 +423,76 @@ pub fn human_reference() -> ShareRow {
     }
 }
 
+/// The runs (condition, seed) whose forward-command episodes with work
+/// shares all lie outside the work shares' speed range (a policy that
+/// stands, or one that only runs fast). Such a run populates no bin, and
+/// since a speed-matched bin must hold every run, it would leave every
+/// condition without shares; the work shares leave it out and say so.
+pub fn work_share_runs_outside(episodes: &[StudyEpisode]) -> BTreeSet<(String, u64)> {
+    let [lo, hi] = stride::SPEED_RANGE;
+    let mut inside: BTreeMap<(String, u64), bool> = BTreeMap::new();
+    for e in Selection::forward_commands(episodes).of(episodes) {
+        let r = &e.row.record;
+        if r.metrics.group_work_shares.is_none() {
+            continue;
+        }
+        let v = r.summary.mean_speed;
+        *inside.entry((e.condition.clone(), e.seed)).or_default() |= (lo..=hi).contains(&v);
+    }
+    inside
+        .into_iter()
+        .filter(|(_, any)| !any)
+        .map(|(run, _)| run)
+        .collect()
+}
+
+/// Group `g`'s shares (ankle pitch, knee, hip pitch) of the forward-command
+/// episodes, speed-matched, without the runs of [`work_share_runs_outside`].
+fn share_matched(
+    episodes: &[StudyEpisode],
+    g: usize,
+) -> Result<speed::SpeedMatched, analysis::error::AnalysisError> {
+    let outside = work_share_runs_outside(episodes);
+    let eps: Vec<speed::Episode> = Selection::forward_commands(episodes)
+        .of(episodes)
+        .filter(|e| !outside.contains(&(e.condition.clone(), e.seed)))
+        .filter_map(|e| {
+            let shares = e.row.record.metrics.group_work_shares?;
+            Some(speed::Episode {
+                condition: e.condition.clone(),
+                seed: e.seed,
+                speed: finite(Some(e.row.record.summary.mean_speed))?,
+                value: finite(Some(shares[g]))?,
+            })
+        })
+        .collect();
+    speed::compare(&eps, stride::BIN_WIDTH, Some(stride::SPEED_RANGE))
+}
+
+/// Why the work shares compare no condition, where the study has
+/// forward-command episodes with shares but no speed bin that every run
+/// populates (a seed that falls or runs only slowly): the caption says so
+/// rather than leave a table of the human reference alone.
+pub fn work_share_gap(episodes: &[StudyEpisode]) -> Option<String> {
+    let any = Selection::forward_commands(episodes)
+        .of(episodes)
+        .any(|e| e.row.record.metrics.group_work_shares.is_some());
+    if !any {
+        return None;
+    }
+    share_matched(episodes, 0).err().map(|e| e.to_string())
+}
+
 /// Fig. joint_work_share: per-episode shares of the forward commands
 /// ([`Selection::forward_commands`]: "the work-share analysis draws its
 /// forward commands from the full omnidirectional distribution", Sec.
 /// IV-D), speed-matched in 0.1 m/s bins over 0.5–1.4 m/s, per seed, then
-/// mean ± s.d. across seeds. Conditions without a common speed range are
+/// mean ± s.d. across seeds, leaving out the runs of
+/// [`work_share_runs_outside`]. Conditions without a common speed range are
 /// left out.
 pub fn work_share_data(labels: &[(String, String)], episodes: &[StudyEpisode]) -> Vec<ShareRow> {
-    let selection = Selection::forward_commands(episodes);
-    let per_group: Vec<Option<speed::SpeedMatched>> = (0..3)
-        .map(|g| {
-            let eps: Vec<speed::Episode> = selection
-                .of(episodes)
-                .filter_map(|e| {
-                    let shares = e.row.record.metrics.group_work_shares?;
-                    Some(speed::Episode {
-                        condition: e.condition.clone(),
-                        seed: e.seed,
-                        speed: finite(Some(e.row.record.summary.mean_speed))?,
-                        value: finite(Some(shares[g]))?,
-                    })
-                })
-                .collect();
-            speed::compare(&eps, stride::BIN_WIDTH, Some(stride::SPEED_RANGE)).ok()
-        })
-        .collect();
+    let per_group: Vec<Option<speed::SpeedMatched>> =
+        (0..3).map(|g| share_matched(episodes, g).ok()).collect();
     let mut out = Vec::new();
     for (id, label) in labels {
         let shares: Option<Vec<MeanSd>> = per_group

@@ -2,7 +2,9 @@
 //! the work shares.
 
 use crate::results::records::Selection;
-use crate::results::reduce::{phase_metrics_by_seed, work_share_data};
+use crate::results::reduce::{
+    phase_metrics_by_seed, work_share_data, work_share_gap, work_share_runs_outside,
+};
 use crate::results::tables::ms;
 use crate::store::StudyEpisode;
 use analysis::report::{Cell, Column, Table};
@@ -105,13 +107,35 @@ pub(crate) fn work_share(
             row
         })
         .collect();
+    let label = |id: &str| {
+        labels
+            .iter()
+            .find(|(i, _)| i == id)
+            .map_or(id, |(_, l)| l.as_str())
+            .to_string()
+    };
+    let outside: Vec<String> = work_share_runs_outside(episodes)
+        .into_iter()
+        .map(|(c, seed)| format!("{} seed {seed}", label(&c)))
+        .collect();
+    let mut left_out = if outside.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; left out, with no such episode in 0.5–1.4 m/s: {}",
+            outside.join(", ")
+        )
+    };
+    if let Some(why) = work_share_gap(episodes) {
+        left_out.push_str(&format!(". No comparison: {why}"));
+    }
     Table {
         name: format!("{study}_work_share"),
         caption: format!(
             "{study}: shares of positive work within the sagittal ankle-pitch, knee and hip-pitch \
              groups (left + right) of the {}, speed-matched in 0.1 m/s bins over 0.5–1.4 m/s \
              per seed (mean ± s.d. across seeds); the human row gives the normalised midpoints \
-             of the walking ranges of Farris and Sawicki (2012)",
+             of the walking ranges of Farris and Sawicki (2012){left_out}",
             selection.describe()
         ),
         columns,

@@ -182,7 +182,7 @@ pub const TABLES: &[TableDef] = &[
          step events, and whether the run walks like the paper's policies there (survival ≥ \
          0.95, tracking error < 0.10 m/s, symmetry ≥ 0.90)",
         reads: Reads::Episodes,
-        build: |c| runs(c.study, c.labels, c.inputs.episodes),
+        build: |c| Some(runs(c.study, c.labels, c.inputs.episodes)),
     },
     TableDef {
         name: "cot_vs_baseline",

@@ -22,11 +22,7 @@ enum Block {
 /// Per run (condition, seed) and protocol: episode means of survival,
 /// tracking error, realised speed, CoT, CoT⁺, gait symmetry and step
 /// events, and whether the run walks like the paper's policies there.
-pub(crate) fn runs(
-    study: &str,
-    labels: &[(String, String)],
-    episodes: &[StudyEpisode],
-) -> Option<Table> {
+pub(crate) fn runs(study: &str, labels: &[(String, String)], episodes: &[StudyEpisode]) -> Table {
     let mut blocks: BTreeMap<(&str, u64, Block), Vec<&EpisodeRecord>> = BTreeMap::new();
     for e in episodes {
         let block = match e.row.protocol.as_str() {
@@ -38,9 +34,6 @@ pub(crate) fn runs(
             .entry((e.condition.as_str(), e.seed, block))
             .or_default()
             .push(&e.row.record);
-    }
-    if blocks.is_empty() {
-        return None;
     }
     let mut rows = Vec::new();
     for (id, label) in labels {
@@ -81,7 +74,7 @@ pub(crate) fn runs(
             ]);
         }
     }
-    Some(Table {
+    Table {
         name: format!("{study}_runs"),
         caption: format!(
             "{study}: every run under nominal dynamics, per evaluation protocol and commanded \
@@ -107,5 +100,5 @@ pub(crate) fn runs(
         ],
         rows,
         ..Default::default()
-    })
+    }
 }

@@ -1125,10 +1125,96 @@ fn runs_lists_every_run_per_protocol_and_says_which_walk_like_the_papers() {
     assert_eq!(phase[12], Cell::Text("no".into()));
     assert_eq!(limper[1], Cell::Count(2));
     assert_eq!(limper[12], Cell::Text("no".into()));
-    // A study with no evaluation episodes has no such table.
+    // A study with no evaluation episodes yet (the dashboard asks while it
+    // trains): the table, with no rows.
     let none = Inputs {
         episodes: &[],
         ..inputs
     };
-    assert!(build("runs", "forward", &labels(), &none).is_none());
+    assert!(
+        build("runs", "forward", &labels(), &none)
+            .unwrap()
+            .rows
+            .is_empty()
+    );
+}
+
+#[test]
+fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it() {
+    // Seed 2 of "pdw" stands (0.03 m/s): it populates no bin of 0.5–1.4
+    // m/s, and without leaving it out no condition would have shares.
+    let share = |condition: &str, seed: u64, speed: f64, i: i64| StudyEpisode {
+        condition: condition.into(),
+        seed,
+        row: EpisodeRow {
+            protocol: FORWARD_PHASE.into(),
+            speed: 0.0,
+            episode: i,
+            record: typed(json!({
+                "mean_speed": speed, "group_work_shares": [10.0, 30.0, 60.0],
+            })),
+        },
+    };
+    let mut eps = Vec::new();
+    for (c, seed) in [("flat", 1), ("flat", 2), ("pdw", 1)] {
+        eps.push(share(c, seed, 0.8, 0));
+        eps.push(share(c, seed, 1.2, 1));
+    }
+    eps.push(share("pdw", 2, 0.03, 0));
+    eps.push(share("pdw", 2, 0.04, 1));
+    let inputs = Inputs {
+        episodes: &eps,
+        curves: &[],
+        tilts: &BTreeMap::new(),
+        factors: &BTreeMap::new(),
+        full: None,
+        tilt_pairs: &[],
+        amp_rewards: &BTreeMap::new(),
+        traversals: &[],
+    };
+    let t = build("work_share", "forward", &labels(), &inputs).unwrap();
+    // Both conditions and the human reference.
+    assert_eq!(t.rows.len(), 3, "{:?}", t.rows);
+    assert_eq!(t.rows[1][0], Cell::Text("Slope + VB + PW".into()));
+    assert!(
+        t.caption
+            .ends_with("; left out, with no such episode in 0.5–1.4 m/s: Slope + VB + PW seed 2"),
+        "{}",
+        t.caption
+    );
+    // Every run in range: nothing left out, nothing said.
+    let t = build(
+        "work_share",
+        "forward",
+        &labels(),
+        &Inputs {
+            episodes: &eps[..6],
+            ..inputs
+        },
+    )
+    .unwrap();
+    assert_eq!(t.rows.len(), 3);
+    assert!(!t.caption.contains("left out"), "{}", t.caption);
+    assert!(!t.caption.contains("No comparison"), "{}", t.caption);
+    // A seed whose episodes share no bin with the others' (0.5 against
+    // 0.8 and 1.2 m/s) leaves no comparison, and the caption says why.
+    let mut apart = eps[..6].to_vec();
+    apart.push(share("pdw", 3, 0.55, 0));
+    let t = build(
+        "work_share",
+        "forward",
+        &labels(),
+        &Inputs {
+            episodes: &apart,
+            ..inputs
+        },
+    )
+    .unwrap();
+    assert_eq!(t.rows.len(), 1, "{:?}", t.rows);
+    assert!(
+        t.caption
+            .contains(". No comparison: bins: no speed bin has episodes of every"),
+        "{}",
+        t.caption
+    );
 }
