@@ -217,10 +217,10 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         at("speed")?,
         at("walks")?,
     );
-    // (label, walking runs, runs) per protocol and speed, in the table's order.
-    let mut blocks: Vec<(String, usize, usize)> = Vec::new();
-    // (condition, seed) → walks in every block, in the table's order.
-    let mut runs: Vec<((String, String), bool)> = Vec::new();
+    // Per protocol and speed, per run (condition, seed) and per condition:
+    // (key, yes, of), in the table's order.
+    let mut blocks: Tally<String> = Vec::new();
+    let mut runs: Tally<(String, String)> = Vec::new();
     for row in table["rows"].as_array()? {
         let text = |i: usize| match &row[i] {
             serde_json::Value::String(s) => s.clone(),
@@ -231,48 +231,32 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
             None => text(protocol),
         };
         let walked = row[walks].as_str() == Some("yes");
-        match blocks.iter_mut().find(|b| b.0 == label) {
-            Some(b) => {
-                b.1 += usize::from(walked);
-                b.2 += 1;
-            }
-            None => blocks.push((label, usize::from(walked), 1)),
-        }
-        let run = (text(cond), text(seed));
-        match runs.iter_mut().find(|r| r.0 == run) {
-            Some(r) => r.1 &= walked,
-            None => runs.push((run, walked)),
-        }
+        count(&mut blocks, label, walked);
+        count(&mut runs, (text(cond), text(seed)), walked);
     }
     if runs.is_empty() {
         return None;
     }
-    let mut conditions: Vec<(&str, usize, usize)> = Vec::new();
-    for ((c, _), walked) in &runs {
-        match conditions.iter_mut().find(|x| x.0 == c) {
-            Some(x) => {
-                x.1 += usize::from(*walked);
-                x.2 += 1;
-            }
-            None => conditions.push((c, usize::from(*walked), 1)),
-        }
+    // A run walks at all of them when it walks in each of its rows.
+    let walks_everywhere = |(_, yes, of): &(_, usize, usize)| yes == of;
+    let mut conditions: Tally<String> = Vec::new();
+    for r in &runs {
+        count(&mut conditions, r.0.0.clone(), walks_everywhere(r));
     }
-    let all = runs.iter().filter(|r| r.1).count();
+    let all = runs.iter().filter(|r| walks_everywhere(r)).count();
+    let listed = |t: &Tally<String>| {
+        t.iter()
+            .map(|(k, yes, of)| format!("{k} {yes} of {of}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let mut out = format!(
         "runs that walk like the paper's policies (survival ≥ {FORWARD_WALK_SURVIVAL}, \
          tracking error < {FORWARD_WALK_TRACKING} m/s, gait symmetry ≥ {FORWARD_WALK_SYMMETRY}): {}; \
          at all of them {all} of {} ({})",
-        blocks
-            .iter()
-            .map(|(l, w, n)| format!("{l} {w} of {n}"))
-            .collect::<Vec<_>>()
-            .join(", "),
+        listed(&blocks),
         runs.len(),
-        conditions
-            .iter()
-            .map(|(c, w, n)| format!("{c} {w} of {n}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        listed(&conditions)
     );
     if all < runs.len() {
         out.push_str(
@@ -281,6 +265,20 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         );
     }
     Some(out)
+}
+
+/// Counts per key, in first-seen order: (key, how many said yes, of how many).
+type Tally<K> = Vec<(K, usize, usize)>;
+
+/// Adds one `yes`/no to `key`'s count in `tally`.
+fn count<K: PartialEq>(tally: &mut Tally<K>, key: K, yes: bool) {
+    match tally.iter_mut().find(|t| t.0 == key) {
+        Some(t) => {
+            t.1 += usize::from(yes);
+            t.2 += 1;
+        }
+        None => tally.push((key, usize::from(yes), 1)),
+    }
 }
 
 /// The options of a sweep submission.

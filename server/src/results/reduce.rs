@@ -447,12 +447,13 @@ pub fn work_share_runs_outside(episodes: &[StudyEpisode]) -> BTreeSet<(String, u
 }
 
 /// Group `g`'s shares (ankle pitch, knee, hip pitch) of the forward-command
-/// episodes, speed-matched, without the runs of [`work_share_runs_outside`].
+/// episodes, speed-matched, without the runs `outside`
+/// ([`work_share_runs_outside`]).
 fn share_matched(
     episodes: &[StudyEpisode],
+    outside: &BTreeSet<(String, u64)>,
     g: usize,
 ) -> Result<speed::SpeedMatched, analysis::error::AnalysisError> {
-    let outside = work_share_runs_outside(episodes);
     let eps: Vec<speed::Episode> = Selection::forward_commands(episodes)
         .of(episodes)
         .filter(|e| !outside.contains(&(e.condition.clone(), e.seed)))
@@ -480,7 +481,9 @@ pub fn work_share_gap(episodes: &[StudyEpisode]) -> Option<String> {
     if !any {
         return None;
     }
-    share_matched(episodes, 0).err().map(|e| e.to_string())
+    share_matched(episodes, &work_share_runs_outside(episodes), 0)
+        .err()
+        .map(|e| e.to_string())
 }
 
 /// Fig. joint_work_share: per-episode shares of the forward commands
@@ -491,8 +494,10 @@ pub fn work_share_gap(episodes: &[StudyEpisode]) -> Option<String> {
 /// [`work_share_runs_outside`]. Conditions without a common speed range are
 /// left out.
 pub fn work_share_data(labels: &[(String, String)], episodes: &[StudyEpisode]) -> Vec<ShareRow> {
-    let per_group: Vec<Option<speed::SpeedMatched>> =
-        (0..3).map(|g| share_matched(episodes, g).ok()).collect();
+    let outside = work_share_runs_outside(episodes);
+    let per_group: Vec<Option<speed::SpeedMatched>> = (0..3)
+        .map(|g| share_matched(episodes, &outside, g).ok())
+        .collect();
     let mut out = Vec::new();
     for (id, label) in labels {
         let shares: Option<Vec<MeanSd>> = per_group

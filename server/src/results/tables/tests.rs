@@ -1096,17 +1096,7 @@ fn runs_lists_every_run_per_protocol_and_says_which_walk_like_the_papers() {
         row(1, PUSH_RECOVERY, 1.0, 0, rec(0.05, 0.95, false)),
         row(1, FIXED_SPEED, 1.0, 2, rec(0.07, 0.94, false)),
     ];
-    let inputs = Inputs {
-        episodes: &eps,
-        curves: &[],
-        tilts: &BTreeMap::new(),
-        factors: &BTreeMap::new(),
-        full: None,
-        tilt_pairs: &[],
-        amp_rewards: &BTreeMap::new(),
-        traversals: &[],
-    };
-    let t = build("runs", "forward", &labels(), &inputs).unwrap();
+    let t = build("runs", "forward", &labels(), &inputs(&eps, None)).unwrap();
     assert_eq!(t.rows.len(), 3, "{:?}", t.rows);
     let (walker, phase, limper) = (&t.rows[0], &t.rows[1], &t.rows[2]);
     assert_eq!(walker[1], Cell::Count(1));
@@ -1127,12 +1117,8 @@ fn runs_lists_every_run_per_protocol_and_says_which_walk_like_the_papers() {
     assert_eq!(limper[12], Cell::Text("no".into()));
     // A study with no evaluation episodes yet (the dashboard asks while it
     // trains): the table, with no rows.
-    let none = Inputs {
-        episodes: &[],
-        ..inputs
-    };
     assert!(
-        build("runs", "forward", &labels(), &none)
+        build("runs", "forward", &labels(), &inputs(&[], None))
             .unwrap()
             .rows
             .is_empty()
@@ -1162,17 +1148,7 @@ fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it
     }
     eps.push(share("pdw", 2, 0.03, 0));
     eps.push(share("pdw", 2, 0.04, 1));
-    let inputs = Inputs {
-        episodes: &eps,
-        curves: &[],
-        tilts: &BTreeMap::new(),
-        factors: &BTreeMap::new(),
-        full: None,
-        tilt_pairs: &[],
-        amp_rewards: &BTreeMap::new(),
-        traversals: &[],
-    };
-    let t = build("work_share", "forward", &labels(), &inputs).unwrap();
+    let t = build("work_share", "forward", &labels(), &inputs(&eps, None)).unwrap();
     // Both conditions and the human reference.
     assert_eq!(t.rows.len(), 3, "{:?}", t.rows);
     assert_eq!(t.rows[1][0], Cell::Text("Slope + VB + PW".into()));
@@ -1183,16 +1159,7 @@ fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it
         t.caption
     );
     // Every run in range: nothing left out, nothing said.
-    let t = build(
-        "work_share",
-        "forward",
-        &labels(),
-        &Inputs {
-            episodes: &eps[..6],
-            ..inputs
-        },
-    )
-    .unwrap();
+    let t = build("work_share", "forward", &labels(), &inputs(&eps[..6], None)).unwrap();
     assert_eq!(t.rows.len(), 3);
     assert!(!t.caption.contains("left out"), "{}", t.caption);
     assert!(!t.caption.contains("No comparison"), "{}", t.caption);
@@ -1200,16 +1167,7 @@ fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it
     // 0.8 and 1.2 m/s) leaves no comparison, and the caption says why.
     let mut apart = eps[..6].to_vec();
     apart.push(share("pdw", 3, 0.55, 0));
-    let t = build(
-        "work_share",
-        "forward",
-        &labels(),
-        &Inputs {
-            episodes: &apart,
-            ..inputs
-        },
-    )
-    .unwrap();
+    let t = build("work_share", "forward", &labels(), &inputs(&apart, None)).unwrap();
     assert_eq!(t.rows.len(), 1, "{:?}", t.rows);
     assert!(
         t.caption
