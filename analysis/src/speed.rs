@@ -113,10 +113,42 @@ pub fn compare(
         .filter(|b| cells.values().all(|c| c[*b].1 > 0))
         .collect();
     if used.is_empty() {
-        return Err(AnalysisError::invalid(
-            "bins",
-            "no speed bin has episodes of every condition and seed; widen the bins",
-        ));
+        // A run with no episode anywhere in the range (a policy that stands or
+        // falls) empties every bin by itself: wider bins cannot help, and the
+        // message names it rather than suggesting they would.
+        let outside: Vec<String> = cells
+            .iter()
+            .filter(|(_, c)| c.iter().all(|b| b.1 == 0))
+            .map(|((cond, seed), _)| format!("{cond} seed {seed}"))
+            .collect();
+        let problem = if outside.is_empty() {
+            // Every run has episodes in the range, in different bins: name the
+            // runs that populate the fewest, the likeliest to be the odd ones.
+            let mut sparse: Vec<(usize, String)> = cells
+                .iter()
+                .map(|((cond, seed), c)| {
+                    let n = c.iter().filter(|b| b.1 > 0).count();
+                    (n, format!("{cond} seed {seed} ({n} of {nbins})"))
+                })
+                .collect();
+            sparse.sort();
+            let fewest: Vec<String> = sparse.into_iter().take(3).map(|(_, s)| s).collect();
+            format!(
+                "no {bin_width} m/s bin in [{lo:.3}, {hi:.3}] has episodes of every condition \
+                 and seed (fewest bins populated: {}); widen the bins, or leave out runs that \
+                 rarely walk in this range",
+                fewest.join(", ")
+            )
+        } else {
+            format!(
+                "{} {} no episode in the common realised-speed range [{lo:.3}, {hi:.3}] m/s, \
+                 so no bin has episodes of every condition and seed; leave {} out",
+                outside.join(", "),
+                if outside.len() == 1 { "has" } else { "have" },
+                if outside.len() == 1 { "it" } else { "them" },
+            )
+        };
+        return Err(AnalysisError::invalid("bins", problem));
     }
     let mut per_seed: BTreeMap<String, BTreeMap<u64, f64>> = BTreeMap::new();
     for ((cond, seed), c) in &cells {

@@ -262,6 +262,52 @@ fn speed_matching_bins_the_common_range_with_equal_weight() {
 }
 
 #[test]
+fn speed_matching_names_a_run_with_no_episode_in_the_common_range() {
+    let ep = |c: &str, seed, speed| Episode {
+        condition: c.into(),
+        seed,
+        speed,
+        value: 1.0,
+    };
+    // B seed 2 stands (0.01 m/s): B's range still covers A's [0.8, 1.0] through seed 1,
+    // but no bin holds an episode of B seed 2, whatever the bins' width.
+    let standing = vec![
+        ep("A", 1, 0.8),
+        ep("A", 1, 1.0),
+        ep("A", 2, 0.9),
+        ep("B", 1, 0.0),
+        ep("B", 1, 0.95),
+        ep("B", 1, 1.1),
+        ep("B", 2, 0.01),
+    ];
+    let e = compare(&standing, 0.1, Some([0.5, 1.4]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("B seed 2 has no episode") && e.contains("leave it out") && !e.contains("widen"),
+        "{e}"
+    );
+    // Every run in the range but in different bins: then wider bins help.
+    // Common range [0.85, 1.0]: A's 0.85 and B's 1.0 fall in different 0.1 bins.
+    let apart = vec![
+        ep("A", 1, 0.85),
+        ep("A", 1, 1.15),
+        ep("B", 1, 0.8),
+        ep("B", 1, 1.0),
+    ];
+    let e = compare(&apart, 0.1, Some([0.5, 1.4]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("widen the bins")
+            && e.contains("0.1 m/s bin")
+            && e.contains("fewest bins populated: A seed 1 (1 of 2), B seed 1 (1 of 2)"),
+        "{e}"
+    );
+    assert!(compare(&apart, 1.0, Some([0.5, 1.4])).is_ok());
+}
+
+#[test]
 fn mean_sd_and_percent_change() {
     let m = mean_sd(&[1.0, 2.0, 3.0, 4.0]).unwrap();
     assert_eq!(m.mean, 2.5);
