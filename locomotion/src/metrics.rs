@@ -157,6 +157,10 @@ pub struct EpisodeRecord {
     /// What follows from it.
     #[serde(flatten)]
     pub metrics: EpisodeMetrics,
+    /// The update of the checkpoint evaluated, where it is not the run's
+    /// last (the convergence check's episodes, [`crate::run::CONVERGENCE_PROTOCOL`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_update: Option<u64>,
 }
 
 /// The derived metrics of an [`EpisodeRecord`].
@@ -215,7 +219,11 @@ impl EpisodeRecord {
                 summary.tracking_error_xy
             },
         };
-        EpisodeRecord { summary, metrics }
+        EpisodeRecord {
+            summary,
+            metrics,
+            checkpoint_update: None,
+        }
     }
 
     /// Reads a stored or uploaded record, each part on its own so that an
@@ -230,9 +238,17 @@ impl EpisodeRecord {
             p if p == "." => e.inner().to_string(),
             p => format!("{p}: {}", e.inner()),
         };
+        let checkpoint_update =
+            match v.get("checkpoint_update") {
+                None | Some(serde_json::Value::Null) => None,
+                Some(u) => Some(u.as_u64().ok_or_else(|| {
+                    format!("checkpoint_update: must be an update number, got {u}")
+                })?),
+            };
         Ok(EpisodeRecord {
             summary: serde_path_to_error::deserialize(v).map_err(part)?,
             metrics: serde_path_to_error::deserialize(v).map_err(part)?,
+            checkpoint_update,
         })
     }
 
@@ -389,6 +405,18 @@ mod tests {
         assert_eq!(EpisodeRecord::from_json(&json).unwrap(), r);
         let text = serde_json::to_string(&r).unwrap();
         assert_eq!(serde_json::from_str::<EpisodeRecord>(&text).unwrap(), r);
+        // The convergence check's episodes say which checkpoint they evaluated.
+        let earlier = EpisodeRecord {
+            checkpoint_update: Some(352),
+            ..r
+        };
+        let json = serde_json::to_value(&earlier).unwrap();
+        assert_eq!(json["checkpoint_update"], 352);
+        assert_eq!(EpisodeRecord::from_json(&json).unwrap(), earlier);
+        let mut bad = json;
+        bad["checkpoint_update"] = serde_json::json!("late");
+        let e = EpisodeRecord::from_json(&bad).unwrap_err();
+        assert!(e.contains("checkpoint_update"), "{e}");
     }
 
     /// The stored names are an interface (stored rows, the API's JSON, the

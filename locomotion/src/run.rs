@@ -249,6 +249,13 @@ impl RunDir {
     pub fn log(&self) -> PathBuf {
         self.root.join("train_log.jsonl")
     }
+    /// A run directory of its own holding the checkpoint of
+    /// [`Scale::convergence_update`](crate::spec::Scale::convergence_update)
+    /// and a copy of `run.json`, so that it evaluates like any run
+    /// (`pdwlab eval --run DIR/convergence`).
+    pub fn convergence(&self) -> PathBuf {
+        self.root.join("convergence")
+    }
 
     /// Reads `run.json`.
     pub fn read_spec(&self) -> Result<RunSpec> {
@@ -260,6 +267,17 @@ impl RunDir {
             problem: e.to_string(),
         })
     }
+}
+
+/// Copies the run's spec and its latest checkpoint into
+/// [`RunDir::convergence`], replacing what a previous attempt left there.
+fn keep_for_convergence(rd: &RunDir) -> Result<()> {
+    let to = RunDir::new(&rd.convergence());
+    std::fs::create_dir_all(&to.root).map_err(|e| io(&to.root, e))?;
+    for (from, into) in [(rd.spec(), to.spec()), (rd.checkpoint(), to.checkpoint())] {
+        std::fs::copy(&from, &into).map_err(|e| io(&into, e))?;
+    }
+    Ok(())
 }
 
 fn io(p: &Path, e: std::io::Error) -> LocoError {
@@ -451,6 +469,9 @@ pub fn train(
         if due {
             log.flush().map_err(|e| io(&rd.log(), e))?;
             save(&trainer, &env)?;
+            if Some(stats.update) == spec.scale.convergence_update() {
+                keep_for_convergence(&rd)?;
+            }
         }
         on_update(
             &line,
@@ -563,6 +584,22 @@ pub const FORWARD_WALK_TRACKING: f64 = 0.10;
 /// principal condition). Not the paper's rule: the bar a laptop study's
 /// policies must clear before their CoT is compared with the paper's.
 pub const FORWARD_WALK_SYMMETRY: f64 = 0.90;
+
+/// The stored protocol name of the convergence check's episodes: the
+/// fixed-speed protocol at [`CONVERGENCE_SPEED`] on the checkpoint of
+/// [`crate::spec::Scale::convergence_update`] (its update in each record's
+/// `checkpoint_update`), to be compared with the final checkpoint's
+/// episodes at that speed. The paper's runs converged at 15,000 updates; a
+/// short run may still be learning when it stops, and its CoT then says
+/// little (issue 18).
+pub const CONVERGENCE_PROTOCOL: &str = "convergence";
+/// The commanded speed of the convergence check [m/s] (issue 18 judges the
+/// across-seed spread at 1.0 m/s).
+pub const CONVERGENCE_SPEED: f64 = 1.0;
+/// A run's CoT has converged when it changed by less than this fraction
+/// from the convergence checkpoint to the last (issue 18: 3 % over the last
+/// fifth of training).
+pub const CONVERGED_CHANGE: f64 = 0.03;
 
 /// The phase protocol's commanded-speed range [m/s] (Sec. IV-D).
 pub const PHASE_SPEEDS: [f64; 2] = [0.4, 1.6];

@@ -420,6 +420,17 @@ impl Scale {
         }
     }
 
+    /// The update of the checkpoint whose CoT the final one is compared
+    /// with to judge convergence (issue 18: less than 3 % change over the
+    /// last fifth of training): the last checkpoint at or before 4/5 of the
+    /// updates; None when that is no earlier checkpoint (fewer than two).
+    /// Laptop: 352 of 440; paper: 12,000 of 15,000.
+    pub fn convergence_update(&self) -> Option<u64> {
+        let every = self.checkpoint_every.max(1);
+        let u = self.updates * 4 / 5 / every * every;
+        (u > 0 && u < self.updates).then_some(u)
+    }
+
     /// Checks ranges; `at` names the table.
     pub fn validate(&self, at: &str) -> Result<(), LocoError> {
         let bad = |key: &str, problem: String| spec_err(at, key, problem);

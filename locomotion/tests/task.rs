@@ -340,6 +340,26 @@ fn the_settle_fraction_shrinks_the_kl_target_over_the_last_updates() {
     assert!(e.contains("settle_fraction") && e.contains("[0, 1)"), "{e}");
 }
 
+#[test]
+fn convergence_is_judged_from_the_last_checkpoint_at_four_fifths_of_training() {
+    let scale = |updates, checkpoint_every| Scale {
+        updates,
+        checkpoint_every,
+        ..Scale::default()
+    };
+    assert_eq!(scale(440, 44).convergence_update(), Some(352), "laptop");
+    assert_eq!(
+        scale(15_000, 100).convergence_update(),
+        Some(12_000),
+        "paper"
+    );
+    assert_eq!(scale(3, 2).convergence_update(), Some(2), "smoke");
+    assert_eq!(scale(500, 60).convergence_update(), Some(360));
+    // No checkpoint before the final one: nothing to compare with.
+    assert_eq!(scale(3, 5).convergence_update(), None);
+    assert_eq!(scale(1, 1).convergence_update(), None);
+}
+
 /// The engine and the architecture override are enums that read and
 /// write the strings study files and stored run files hold.
 #[test]

@@ -267,6 +267,56 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
     Some(out)
 }
 
+/// A sentence about a study read from one of its tables (as JSON).
+type Statement = fn(&serde_json::Value) -> Option<String>;
+
+/// What a study's `convergence` table (as JSON) says: per condition and in
+/// all, how many of the runs checked have a CoT that changed by less than
+/// 3 % over the last fifth of training, and that the others were still
+/// learning. None for a table without the columns it reads or no run checked.
+fn convergence_statement(table: &serde_json::Value) -> Option<String> {
+    let keys: Vec<&str> = table["columns"]
+        .as_array()?
+        .iter()
+        .map(|c| c["key"].as_str().unwrap_or(""))
+        .collect();
+    let at = |k: &str| keys.iter().position(|x| *x == k);
+    let (cond, converged) = (at("condition")?, at("converged")?);
+    let mut conditions: Tally<String> = Vec::new();
+    for row in table["rows"].as_array()? {
+        // The conditions' summary rows and unchecked runs have no verdict.
+        let Some(verdict) = row[converged].as_str() else {
+            continue;
+        };
+        let label = row[cond].as_str().unwrap_or_default().to_string();
+        count(&mut conditions, label, verdict == "yes");
+    }
+    if conditions.is_empty() {
+        return None;
+    }
+    let (yes, of) = conditions
+        .iter()
+        .fold((0, 0), |(y, n), (_, a, b)| (y + a, n + b));
+    let listed: Vec<String> = conditions
+        .iter()
+        .map(|(k, y, n)| format!("{k} {y} of {n}"))
+        .collect();
+    let mut out = format!(
+        "runs whose CoT at {} m/s converged (changed by under {} % over the last fifth of \
+         training): {yes} of {of} ({})",
+        locomotion::run::CONVERGENCE_SPEED,
+        100.0 * locomotion::run::CONVERGED_CHANGE,
+        listed.join(", ")
+    );
+    if yes < of {
+        out.push_str(
+            "; the others were still learning when they stopped (each run's change: the \
+             `convergence` table)",
+        );
+    }
+    Some(out)
+}
+
 /// Counts per key, in first-seen order: (key, how many said yes, of how many).
 type Tally<K> = Vec<(K, usize, usize)>;
 
@@ -678,15 +728,23 @@ pub fn up(opts: Up) -> Result<()> {
                         println!("\n{what} (CSV):\n{t}");
                     }
                 }
-                if let Some(statement) = get_text(
-                    &url,
-                    &protocol::paths::study_table(sub.study, "runs", "json"),
-                )
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-                .and_then(|t| walker_statement(&t))
-                {
-                    println!("\n{statement}");
+                // Whether the policies walk like the paper's, and whether
+                // their CoT has settled: what the comparisons above rest on.
+                let statements: [(&str, Statement); 2] = [
+                    ("runs", walker_statement),
+                    ("convergence", convergence_statement),
+                ];
+                for (table, statement) in statements {
+                    if let Some(s) = get_text(
+                        &url,
+                        &protocol::paths::study_table(sub.study, table, "json"),
+                    )
+                    .ok()
+                    .and_then(|t| serde_json::from_str(&t).ok())
+                    .and_then(|t| statement(&t))
+                    {
+                        println!("\n{s}");
+                    }
                 }
                 println!(
                     "see the results: {url}/   (runs: {url}{})",
@@ -721,7 +779,7 @@ pub fn up(opts: Up) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::walker_statement;
+    use super::{convergence_statement, walker_statement};
     use serde_json::json;
 
     #[test]
@@ -767,5 +825,38 @@ mod tests {
         assert!(s.ends_with("at all of them 1 of 1 (Flat 1 of 1)"), "{s}");
         // Not a runs table.
         assert!(walker_statement(&json!({"columns": [], "rows": []})).is_none());
+    }
+
+    #[test]
+    fn the_convergence_statement_counts_converged_runs_per_condition() {
+        let columns: Vec<_> = ["condition", "seed", "change_pct", "converged"]
+            .iter()
+            .map(|k| json!({"key": k}))
+            .collect();
+        let table = json!({
+            "columns": columns,
+            "rows": [
+                ["Flat", 1, -1.0, "yes"],
+                ["Flat", 2, -9.0, "no"],
+                ["Flat (mean ± s.d.)", null, "-5.0 ± 5.7", null],
+                ["Full", 1, null, null],
+                ["Full", 2, 2.0, "yes"],
+            ],
+        });
+        let s = convergence_statement(&table).unwrap();
+        assert!(
+            s.contains("over the last fifth of training): 2 of 3 (Flat 1 of 2, Full 1 of 1)")
+                && s.contains("still learning"),
+            "{s}"
+        );
+        let all = json!({"columns": columns, "rows": [["Flat", 1, 1.0, "yes"]]});
+        assert!(
+            !convergence_statement(&all)
+                .unwrap()
+                .contains("still learning")
+        );
+        // No run checked (a study evaluated before the check existed).
+        let none = json!({"columns": columns, "rows": [["Flat", 1, null, null]]});
+        assert!(convergence_statement(&none).is_none());
     }
 }

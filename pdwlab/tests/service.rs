@@ -91,10 +91,24 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         let id = r["id"].as_i64().unwrap();
         assert_curve_complete(&s, id, 3);
         let eps = get_json(&format!("{}/api/runs/{id}/episodes", s.url));
-        // 4 episodes at each of 0.5 and 1.0 m/s, 4 of the phase protocol and
-        // 4 of push recovery (the smoke scale's evaluation of a forward study).
+        // 4 episodes at each of 0.5 and 1.0 m/s, 4 of the phase protocol, 4
+        // of push recovery (the smoke scale's evaluation of a forward study)
+        // and 4 of the convergence check: the checkpoint of update 2 of 3 at
+        // 1.0 m/s.
         let eps = eps.as_array().unwrap();
-        assert_eq!(eps.len(), 16, "{eps:?}");
+        assert_eq!(eps.len(), 20, "{eps:?}");
+        let earlier: Vec<&Value> = eps
+            .iter()
+            .filter(|e| e["protocol"] == "convergence")
+            .collect();
+        assert_eq!(earlier.len(), 4);
+        for e in earlier {
+            assert_eq!(
+                (&e["speed"], &e["record"]["checkpoint_update"]),
+                (&json!(1.0), &json!(2)),
+                "{e}"
+            );
+        }
         let pushed = eps
             .iter()
             .filter(|e| e["protocol"] == "push_recovery")
@@ -128,6 +142,7 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         ("speed_matched", "csv"),
         ("emergence", "csv"),
         ("emergence_vs_baseline", "latex"),
+        ("convergence", "csv"),
     ] {
         let served = call(
             "get",
@@ -147,6 +162,18 @@ fn up_runs_a_smoke_study_end_to_end_and_exports_its_tables() {
         assert!(printed.status.success());
         assert_eq!(String::from_utf8_lossy(&printed.stdout), served.1);
     }
+    // Every run's convergence check, from the checkpoint of update 2.
+    let conv = get_json(&format!(
+        "{}/api/studies/{study}/tables/convergence?format=json",
+        s.url
+    ));
+    let checked: Vec<&Value> = conv["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r[2] == json!(2))
+        .collect();
+    assert_eq!(checked.len(), 4, "{conv}");
     let csv = call(
         "get",
         &format!("{}/api/studies/{study}/tables/summary?format=csv", s.url),

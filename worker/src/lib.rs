@@ -352,6 +352,33 @@ fn train_and_evaluate(
         return Ok(Attempt::Stopped);
     }
     let sagittal = spec.condition.commands == CommandSet::Forward;
+    let upload = |protocol: &str, speed: f64, records: Vec<_>, update: Option<u64>| -> Result<()> {
+        // The summaries become the records (their stride bins are the bulk).
+        let rows: Vec<EpisodeRow<EpisodeRecord>> = records
+            .into_iter()
+            .enumerate()
+            .map(|(i, e)| EpisodeRow {
+                protocol: protocol.into(),
+                speed,
+                episode: i as i64,
+                record: EpisodeRecord {
+                    checkpoint_update: update,
+                    ..EpisodeRecord::new(e, sagittal)
+                },
+            })
+            .collect();
+        // Half the server's body limit leaves room for the envelope and for
+        // rows that serialise a little longer on the wire.
+        for batch in protocol::batches_under(&rows, protocol::MAX_JSON_BODY / 2) {
+            client.episodes(run_id, lease, batch)?;
+        }
+        Ok(())
+    };
+    let shown = |v: Option<f64>, digits: usize| {
+        v.map_or_else(|| "none".to_string(), |x| format!("{x:.digits$}"))
+    };
+    // The final checkpoint's CoT at the convergence check's speed.
+    let mut final_cot = None;
     for (protocol, episodes) in spec.evaluation_plan() {
         if should_stop() {
             // The checkpoint is final; the next attempt only re-evaluates.
@@ -369,21 +396,14 @@ fn train_and_evaluate(
                 rollout: spec.scale.rerun_recording,
             },
         )?;
-        // The summaries become the records (their stride bins are the bulk).
-        let rows: Vec<EpisodeRow<EpisodeRecord>> = std::mem::take(&mut report.records)
-            .into_iter()
-            .enumerate()
-            .map(|(i, e)| EpisodeRow {
-                protocol: protocol.name().into(),
-                speed: protocol.speed(),
-                episode: i as i64,
-                record: EpisodeRecord::new(e, sagittal),
-            })
-            .collect();
-        // Half the server's body limit leaves room for the envelope and for
-        // rows that serialise a little longer on the wire.
-        for batch in protocol::batches_under(&rows, protocol::MAX_JSON_BODY / 2) {
-            client.episodes(run_id, lease, batch)?;
+        upload(
+            protocol.name(),
+            protocol.speed(),
+            std::mem::take(&mut report.records),
+            None,
+        )?;
+        if protocol == run::Protocol::FixedSpeed(run::CONVERGENCE_SPEED) {
+            final_cot = report.cot;
         }
         if let Some(trace) = report.gait.take() {
             let bytes = serde_json::to_vec(&trace)
@@ -413,9 +433,6 @@ fn train_and_evaluate(
         }
         // Gait symmetry beside CoT: a policy that limps is not the walker
         // the paper compares.
-        let shown = |v: Option<f64>, digits: usize| {
-            v.map_or_else(|| "none".to_string(), |x| format!("{x:.digits$}"))
-        };
         let at = match protocol {
             run::Protocol::FixedSpeed(v) | run::Protocol::PushRecovery(v) => format!(" at {v} m/s"),
             _ => String::new(),
@@ -429,5 +446,71 @@ fn train_and_evaluate(
             shown(report.gait_symmetry, 2),
         );
     }
+    check_convergence(spec, dir, config.threads, run_id, final_cot, &upload)?;
     Ok(Attempt::Finished)
+}
+
+/// Stores one protocol's episodes: its stored name, commanded speed, the
+/// summaries and the update of the checkpoint they evaluated where it is not
+/// the last.
+type Upload<'a> =
+    dyn Fn(&str, f64, Vec<locomotion::episode::EpisodeSummary>, Option<u64>) -> Result<()> + 'a;
+
+/// The convergence check: the checkpoint at the start of the last fifth of
+/// training evaluated as the final one is at [`run::CONVERGENCE_SPEED`] (the
+/// same episodes), stored under [`run::CONVERGENCE_PROTOCOL`]. A run resumed
+/// here from the server's checkpoint has no earlier checkpoint and goes
+/// without; the tables then show no convergence for it.
+fn check_convergence(
+    spec: &RunSpec,
+    dir: &Path,
+    threads: usize,
+    run_id: i64,
+    final_cot: Option<f64>,
+    upload: &Upload,
+) -> Result<()> {
+    let Some(update) = spec.scale.convergence_update() else {
+        return Ok(());
+    };
+    let earlier = RunDir::new(dir).convergence();
+    if !RunDir::new(&earlier).checkpoint().exists() {
+        tracing::warn!(
+            "run {run_id}: no checkpoint of update {update} here (the run was resumed from a later \
+             one); no convergence check"
+        );
+        return Ok(());
+    }
+    let report = run::evaluate(
+        &earlier,
+        run::Protocol::FixedSpeed(run::CONVERGENCE_SPEED),
+        spec.scale.eval_episodes,
+        threads,
+        spec.seed,
+        None,
+        run::Capture::default(),
+    )?;
+    let change = match (report.cot, final_cot) {
+        (Some(a), Some(b)) if a > 0.0 => {
+            let c = b / a - 1.0;
+            let verdict = if c.abs() < run::CONVERGED_CHANGE {
+                "converged"
+            } else {
+                "not converged"
+            };
+            format!(" ({:+.1} %: {verdict})", 100.0 * c)
+        }
+        _ => String::new(),
+    };
+    tracing::info!(
+        "run {run_id}: CoT at {} m/s {} at update {update}, {} at the end{change}",
+        run::CONVERGENCE_SPEED,
+        report.cot.map_or("none".into(), |c| format!("{c:.3}")),
+        final_cot.map_or("none".into(), |c| format!("{c:.3}")),
+    );
+    upload(
+        run::CONVERGENCE_PROTOCOL,
+        run::CONVERGENCE_SPEED,
+        report.records,
+        Some(update),
+    )
 }

@@ -22,7 +22,7 @@ use crate::results::tables::joints::{joint_phase, work_share};
 use crate::results::tables::omni::{
     factorial, omni_direction, omni_forward, push_recovery, sim2real,
 };
-use crate::results::tables::runs::runs;
+use crate::results::tables::runs::{convergence, runs};
 use crate::results::tables::tilt::{permanent_tilt, tilt_sweep};
 use crate::results::{Inputs, Reads};
 use analysis::describe::mean_sd;
@@ -183,6 +183,16 @@ pub const TABLES: &[TableDef] = &[
          0.95, tracking error < 0.10 m/s, symmetry ≥ 0.90)",
         reads: Reads::Episodes,
         build: |c| Some(runs(c.study, c.labels, c.inputs.episodes)),
+    },
+    TableDef {
+        name: "convergence",
+        paper_names: &[],
+        description: "Whether each run's CoT has converged: CoT at 1.0 m/s of the last checkpoint at or \
+         before 4/5 of training and of the final one on the same episodes, the change, and \
+         converged where it is under 3 % (issue 18's rule; the paper's runs are 15,000 updates \
+         long)",
+        reads: Reads::Episodes,
+        build: |c| Some(convergence(c.study, c.labels, c.inputs.episodes)),
     },
     TableDef {
         name: "cot_vs_baseline",

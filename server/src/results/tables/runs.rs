@@ -5,8 +5,10 @@
 use crate::results::records::{FIXED_SPEED, FORWARD_PHASE, finite};
 use crate::results::reduce::mean;
 use crate::store::StudyEpisode;
+use analysis::describe::mean_sd;
 use analysis::report::{Cell, Column, Table};
 use locomotion::metrics::EpisodeRecord;
+use locomotion::run::{CONVERGED_CHANGE, CONVERGENCE_PROTOCOL, CONVERGENCE_SPEED};
 use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
 use std::collections::BTreeMap;
 
@@ -97,6 +99,111 @@ pub(crate) fn runs(study: &str, labels: &[(String, String)], episodes: &[StudyEp
             Column::new("gait_symmetry", "Symmetry", 2),
             Column::new("step_events", "Steps", 1),
             Column::new("walks", "Walks", 0),
+        ],
+        rows,
+        ..Default::default()
+    }
+}
+
+/// Per run: CoT at [`CONVERGENCE_SPEED`] of the checkpoint at the start of
+/// the last fifth of training and of the final one (the same episodes), the
+/// change, and whether it is under [`CONVERGED_CHANGE`] (issue 18: a CoT
+/// comparison needs converged runs; a short run may still be learning).
+/// Runs without the check (evaluated before it existed, or resumed from a
+/// later checkpoint) are listed with it missing.
+pub(crate) fn convergence(
+    study: &str,
+    labels: &[(String, String)],
+    episodes: &[StudyEpisode],
+) -> Table {
+    // (condition, seed) → (earlier update, earlier CoTs, final CoTs).
+    type Cots = (Option<u64>, Vec<f64>, Vec<f64>);
+    let mut per_run: BTreeMap<(&str, u64), Cots> = BTreeMap::new();
+    for e in episodes {
+        let r = &e.row.record;
+        let earlier = match e.row.protocol.as_str() {
+            CONVERGENCE_PROTOCOL => true,
+            FIXED_SPEED if (e.row.speed - CONVERGENCE_SPEED).abs() < 1e-9 => false,
+            _ => continue,
+        };
+        let slot = per_run.entry((e.condition.as_str(), e.seed)).or_default();
+        if earlier {
+            slot.0 = slot.0.or(r.checkpoint_update);
+        }
+        if let Some(c) = finite(r.metrics.cot) {
+            if earlier { &mut slot.1 } else { &mut slot.2 }.push(c);
+        }
+    }
+    let mut rows = Vec::new();
+    let (mut checked, mut converged) = (0, 0);
+    for (id, label) in labels {
+        let (mut changes, mut thens, mut finals) = (Vec::new(), Vec::new(), Vec::new());
+        for ((_, seed), (update, early, late)) in per_run.iter().filter(|((c, _), _)| c == id) {
+            let (a, b) = (mean(early), mean(late));
+            let change = match (a, b) {
+                (Some(a), Some(b)) if a > 0.0 => Some(b / a - 1.0),
+                _ => None,
+            };
+            let verdict = change.map(|c| c.abs() < CONVERGED_CHANGE);
+            thens.extend(a);
+            finals.extend(b);
+            if let (Some(c), Some(v)) = (change, verdict) {
+                changes.push(100.0 * c);
+                checked += 1;
+                converged += usize::from(v);
+            }
+            let number = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
+            rows.push(vec![
+                Cell::Text(label.clone()),
+                Cell::Count(*seed as i64),
+                update.map_or(Cell::Missing, |u| Cell::Count(u as i64)),
+                number(a),
+                number(b),
+                number(change.map(|c| 100.0 * c)),
+                match verdict {
+                    Some(true) => Cell::Text("yes".into()),
+                    Some(false) => Cell::Text("no".into()),
+                    None => Cell::Missing,
+                },
+            ]);
+        }
+        // The condition's means and spreads across its runs, beside them
+        // (issue 18 also asks for an across-seed s.d. of CoT within 3 % of
+        // the mean).
+        let spread = |v: &[f64]| match v.len() {
+            0 | 1 => Cell::Missing,
+            _ => mean_sd(v).map(Cell::MeanSd).unwrap_or(Cell::Missing),
+        };
+        if finals.len() > 1 {
+            rows.push(vec![
+                Cell::Text(format!("{label} (mean ± s.d.)")),
+                Cell::Missing,
+                Cell::Missing,
+                spread(&thens),
+                spread(&finals),
+                spread(&changes),
+                Cell::Missing,
+            ]);
+        }
+    }
+    Table {
+        name: format!("{study}_convergence"),
+        caption: format!(
+            "{study}: whether each run's CoT has converged: CoT at {CONVERGENCE_SPEED} m/s (the \
+             fixed-speed episodes, nominal dynamics) of the last checkpoint at or before 4/5 of \
+             training and of the final one, the change, and converged where it is under {}% \
+             ({converged} of {checked} runs checked). A CoT comparison of runs that have not \
+             converged compares policies still learning",
+            100.0 * CONVERGED_CHANGE
+        ),
+        columns: vec![
+            Column::new("condition", "Condition", 0),
+            Column::new("seed", "Seed", 0),
+            Column::new("update", "Update", 0),
+            Column::new("cot_earlier", "CoT then", 3),
+            Column::new("cot_final", "CoT final", 3),
+            Column::new("change_pct", "Change [\\%]", 1),
+            Column::new("converged", "Converged", 0),
         ],
         rows,
         ..Default::default()

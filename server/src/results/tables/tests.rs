@@ -11,6 +11,7 @@ use analysis::emergence::Curve;
 use analysis::report::Cell;
 use analysis::ttest;
 use analysis::ttest::Alternative;
+use locomotion::run::CONVERGENCE_PROTOCOL;
 use locomotion::spec::AmpReward;
 use protocol::EpisodeRow;
 use serde_json::json;
@@ -1126,6 +1127,95 @@ fn runs_lists_every_run_per_protocol_and_says_which_walk_like_the_papers() {
 }
 
 #[test]
+fn convergence_compares_each_runs_cot_at_four_fifths_of_training_with_its_last() {
+    // Flat seed 1: 0.50 at update 352, 0.49 at the end (−2 %: converged);
+    // seed 2: 0.60, then 0.51 (−15 %: still learning); Slope + VB + PW seed
+    // 1 was evaluated without the check (no earlier episodes).
+    let ep = |condition: &str, seed, protocol: &str, speed, i, cot: f64, update| StudyEpisode {
+        condition: String::from(condition),
+        seed,
+        row: EpisodeRow {
+            protocol: protocol.into(),
+            speed,
+            episode: i,
+            record: typed(json!({ "cot": cot, "checkpoint_update": update })),
+        },
+    };
+    let mut eps = Vec::new();
+    for (seed, then, last) in [
+        (1, [0.49, 0.51], [0.48, 0.50]),
+        (2, [0.60, 0.60], [0.51, 0.51]),
+    ] {
+        for i in 0..2 {
+            eps.push(ep(
+                "flat",
+                seed,
+                CONVERGENCE_PROTOCOL,
+                1.0,
+                i,
+                then[i as usize],
+                Some(352),
+            ));
+            eps.push(ep(
+                "flat",
+                seed,
+                FIXED_SPEED,
+                1.0,
+                i,
+                last[i as usize],
+                None,
+            ));
+            // Other speeds are not the check's.
+            eps.push(ep("flat", seed, FIXED_SPEED, 1.5, i, 9.0, None));
+        }
+    }
+    eps.push(ep("pdw", 1, FIXED_SPEED, 1.0, 0, 0.4, None));
+    let t = build("convergence", "forward", &labels(), &inputs(&eps, None)).unwrap();
+    assert_eq!(t.rows.len(), 4, "{:?}", t.rows);
+    let (converged, learning, flat, unchecked) = (&t.rows[0], &t.rows[1], &t.rows[2], &t.rows[3]);
+    assert_eq!(converged[1], Cell::Count(1));
+    assert_eq!(converged[2], Cell::Count(352));
+    let num = |c: &Cell| match c {
+        Cell::Number(x) => *x,
+        other => panic!("{other:?}"),
+    };
+    assert!((num(&converged[3]) - 0.50).abs() < 1e-12);
+    assert!((num(&converged[4]) - 0.49).abs() < 1e-12);
+    assert!(
+        (num(&converged[5]) - -2.0).abs() < 1e-9,
+        "{:?}",
+        converged[5]
+    );
+    assert_eq!(converged[6], Cell::Text("yes".into()));
+    assert!((num(&learning[5]) - -15.0).abs() < 1e-9);
+    assert_eq!(learning[6], Cell::Text("no".into()));
+    // Flat's means and spreads across its two runs.
+    assert_eq!(flat[0], Cell::Text("Flat (mean ± s.d.)".into()));
+    let Cell::MeanSd(change) = flat[5] else {
+        panic!("{flat:?}")
+    };
+    assert!((change.mean - -8.5).abs() < 1e-9, "{change:?}");
+    let Cell::MeanSd(last) = flat[4] else {
+        panic!("{flat:?}")
+    };
+    assert!((last.mean - 0.5).abs() < 1e-12, "{last:?}");
+    // A run without the check: its final CoT, nothing to compare.
+    assert_eq!(unchecked[0], Cell::Text("Slope + VB + PW".into()));
+    assert_eq!(
+        (&unchecked[2], &unchecked[3]),
+        (&Cell::Missing, &Cell::Missing)
+    );
+    assert_eq!(unchecked[6], Cell::Missing);
+    assert!(t.caption.contains("1 of 2 runs checked"), "{}", t.caption);
+    assert!(
+        build("convergence", "forward", &labels(), &inputs(&[], None))
+            .unwrap()
+            .rows
+            .is_empty()
+    );
+}
+
+#[test]
 fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it() {
     // Seed 2 of "pdw" stands (0.03 m/s): it populates no bin of 0.5–1.4
     // m/s, and without leaving it out no condition would have shares.
@@ -1163,15 +1253,18 @@ fn work_shares_leave_out_a_run_that_never_walks_in_their_speed_range_and_name_it
     assert_eq!(t.rows.len(), 3);
     assert!(!t.caption.contains("left out"), "{}", t.caption);
     assert!(!t.caption.contains("No comparison"), "{}", t.caption);
-    // A seed whose episodes share no bin with the others' (0.5 against
-    // 0.8 and 1.2 m/s) leaves no comparison, and the caption says why.
+    // A seed whose episodes share no bin with the others' (0.55 against
+    // 0.8 and 1.2 m/s: outside the range common to the conditions) leaves
+    // no comparison, and the caption names it.
     let mut apart = eps[..6].to_vec();
     apart.push(share("pdw", 3, 0.55, 0));
     let t = build("work_share", "forward", &labels(), &inputs(&apart, None)).unwrap();
     assert_eq!(t.rows.len(), 1, "{:?}", t.rows);
     assert!(
-        t.caption
-            .contains(". No comparison: bins: no speed bin has episodes of every"),
+        t.caption.contains(
+            ". No comparison: bins: pdw seed 3 has no episode in the common realised-speed \
+             range [0.800, 1.200] m/s"
+        ),
         "{}",
         t.caption
     );
