@@ -272,8 +272,8 @@ type Statement = fn(&serde_json::Value) -> Option<String>;
 
 /// What a study's `convergence` table (as JSON) says: per condition and in
 /// all, how many of the runs checked have a CoT that changed by less than
-/// 3 % over the last fifth of training, and that the others were still
-/// learning. None for a table without the columns it reads or no run checked.
+/// 3 % over the last fifth of training, and that the others' CoT still
+/// moved. None for a table without the columns it reads or no run checked.
 fn convergence_statement(table: &serde_json::Value) -> Option<String> {
     let keys: Vec<&str> = table["columns"]
         .as_array()?
@@ -310,7 +310,8 @@ fn convergence_statement(table: &serde_json::Value) -> Option<String> {
     );
     if yes < of {
         out.push_str(
-            "; the others were still learning when they stopped (each run's change: the \
+            "; the others' CoT still moved by more than that, so a difference between \
+             conditions smaller than their changes says little (each run's change: the \
              `convergence` table)",
         );
     }
@@ -846,15 +847,11 @@ mod tests {
         let s = convergence_statement(&table).unwrap();
         assert!(
             s.contains("over the last fifth of training): 2 of 3 (Flat 1 of 2, Full 1 of 1)")
-                && s.contains("still learning"),
+                && s.contains("still moved"),
             "{s}"
         );
         let all = json!({"columns": columns, "rows": [["Flat", 1, 1.0, "yes"]]});
-        assert!(
-            !convergence_statement(&all)
-                .unwrap()
-                .contains("still learning")
-        );
+        assert!(!convergence_statement(&all).unwrap().contains("still moved"));
         // No run checked (a study evaluated before the check existed).
         let none = json!({"columns": columns, "rows": [["Flat", 1, null, null]]});
         assert!(convergence_statement(&none).is_none());

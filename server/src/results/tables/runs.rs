@@ -192,8 +192,8 @@ pub(crate) fn convergence(
             "{study}: whether each run's CoT has converged: CoT at {CONVERGENCE_SPEED} m/s (the \
              fixed-speed episodes, nominal dynamics) of the last checkpoint at or before 4/5 of \
              training and of the final one, the change, and converged where it is under {}% \
-             ({converged} of {checked} runs checked). A CoT comparison of runs that have not \
-             converged compares policies still learning",
+             (converged: {converged} of the {checked} runs with both). A CoT comparison of runs \
+             that have not converged compares policies still learning",
             100.0 * CONVERGED_CHANGE
         ),
         columns: vec![

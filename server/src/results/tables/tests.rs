@@ -1206,7 +1206,11 @@ fn convergence_compares_each_runs_cot_at_four_fifths_of_training_with_its_last()
         (&Cell::Missing, &Cell::Missing)
     );
     assert_eq!(unchecked[6], Cell::Missing);
-    assert!(t.caption.contains("1 of 2 runs checked"), "{}", t.caption);
+    assert!(
+        t.caption.contains("converged: 1 of the 2 runs with both"),
+        "{}",
+        t.caption
+    );
     assert!(
         build("convergence", "forward", &labels(), &inputs(&[], None))
             .unwrap()
