@@ -319,8 +319,26 @@ fn a_killed_worker_s_run_resumes_from_its_checkpoint_on_another_worker() {
         "resumed after update {resumed_at}, not its checkpoint"
     );
     let eps = get_json(&format!("{}/api/runs/{run}/episodes", s.url));
-    // 8 fixed-speed, 4 phase-protocol and 4 push-recovery episodes, each once.
-    assert_eq!(eps.as_array().unwrap().len(), 16, "no episode stored twice");
+    // 8 fixed-speed, 4 phase-protocol and 4 push-recovery episodes, each
+    // once; and 4 of the convergence check where the second worker trained
+    // through its checkpoint (update 240 of 300). Resumed from a later one,
+    // it has none of its own and says so.
+    let convergence_update = updates * 4 / 5;
+    let checked = (checkpoint as u64) < convergence_update;
+    let eps = eps.as_array().unwrap();
+    assert_eq!(
+        eps.len(),
+        if checked { 20 } else { 16 },
+        "no episode stored twice (resumed from update {checkpoint})"
+    );
+    assert!(
+        eps.iter()
+            .filter(|e| e["protocol"] == "convergence")
+            .all(|e| e["record"]["checkpoint_update"] == convergence_update)
+    );
+    if !checked {
+        assert!(log2.contains("no convergence check"), "{log2}");
+    }
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -357,7 +375,8 @@ fn a_server_restart_mid_study_loses_nothing_and_the_study_completes() {
         assert_eq!(r["status"], "succeeded", "{r}");
         assert_curve_complete(&s, r["id"].as_i64().unwrap(), 600);
         let eps = get_json(&format!("{}/api/runs/{}/episodes", s.url, r["id"]));
-        assert_eq!(eps.as_array().unwrap().len(), 16);
+        // The evaluation's 16 and the convergence check's 4.
+        assert_eq!(eps.as_array().unwrap().len(), 20);
     }
     let _ = std::fs::remove_dir_all(&data);
 }
