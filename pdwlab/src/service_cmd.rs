@@ -204,19 +204,8 @@ fn get_text(server: &str, path: &str) -> Result<String> {
 /// paper's. None for a table without the columns it reads.
 fn walker_statement(table: &serde_json::Value) -> Option<String> {
     use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
-    let keys: Vec<&str> = table["columns"]
-        .as_array()?
-        .iter()
-        .map(|c| c["key"].as_str().unwrap_or(""))
-        .collect();
-    let at = |k: &str| keys.iter().position(|x| *x == k);
-    let (cond, seed, protocol, speed, walks) = (
-        at("condition")?,
-        at("seed")?,
-        at("protocol")?,
-        at("speed")?,
-        at("walks")?,
-    );
+    let [cond, seed, protocol, speed, walks] =
+        columns(table, ["condition", "seed", "protocol", "speed", "walks"])?;
     // Per protocol and speed, per run (condition, seed) and per condition:
     // (key, yes, of), in the table's order.
     let mut blocks: Tally<String> = Vec::new();
@@ -244,12 +233,6 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         count(&mut conditions, r.0.0.clone(), walks_everywhere(r));
     }
     let all = runs.iter().filter(|r| walks_everywhere(r)).count();
-    let listed = |t: &Tally<String>| {
-        t.iter()
-            .map(|(k, yes, of)| format!("{k} {yes} of {of}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
     let mut out = format!(
         "runs that walk like the paper's policies (survival ≥ {FORWARD_WALK_SURVIVAL}, \
          tracking error < {FORWARD_WALK_TRACKING} m/s, gait symmetry ≥ {FORWARD_WALK_SYMMETRY}): {}; \
@@ -275,13 +258,7 @@ type Statement = fn(&serde_json::Value) -> Option<String>;
 /// 3 % over the last fifth of training, and that the others' CoT still
 /// moved. None for a table without the columns it reads or no run checked.
 fn convergence_statement(table: &serde_json::Value) -> Option<String> {
-    let keys: Vec<&str> = table["columns"]
-        .as_array()?
-        .iter()
-        .map(|c| c["key"].as_str().unwrap_or(""))
-        .collect();
-    let at = |k: &str| keys.iter().position(|x| *x == k);
-    let (cond, converged) = (at("condition")?, at("converged")?);
+    let [cond, converged] = columns(table, ["condition", "converged"])?;
     let mut conditions: Tally<String> = Vec::new();
     for row in table["rows"].as_array()? {
         // The conditions' summary rows and unchecked runs have no verdict.
@@ -297,16 +274,12 @@ fn convergence_statement(table: &serde_json::Value) -> Option<String> {
     let (yes, of) = conditions
         .iter()
         .fold((0, 0), |(y, n), (_, a, b)| (y + a, n + b));
-    let listed: Vec<String> = conditions
-        .iter()
-        .map(|(k, y, n)| format!("{k} {y} of {n}"))
-        .collect();
     let mut out = format!(
         "runs whose CoT at {} m/s converged (changed by under {} % over the last fifth of \
          training): {yes} of {of} ({})",
         locomotion::run::CONVERGENCE_SPEED,
         100.0 * locomotion::run::CONVERGED_CHANGE,
-        listed.join(", ")
+        listed(&conditions)
     );
     if yes < of {
         out.push_str(
@@ -316,6 +289,29 @@ fn convergence_statement(table: &serde_json::Value) -> Option<String> {
         );
     }
     Some(out)
+}
+
+/// The positions of `keys` among a table's (as JSON) columns; None if one is missing.
+fn columns<const N: usize>(table: &serde_json::Value, keys: [&str; N]) -> Option<[usize; N]> {
+    let have: Vec<&str> = table["columns"]
+        .as_array()?
+        .iter()
+        .map(|c| c["key"].as_str().unwrap_or(""))
+        .collect();
+    let mut at = [0; N];
+    for (slot, key) in at.iter_mut().zip(keys) {
+        *slot = have.iter().position(|x| *x == key)?;
+    }
+    Some(at)
+}
+
+/// A tally as prose: "key yes of of, …".
+fn listed<K: std::fmt::Display>(tally: &Tally<K>) -> String {
+    tally
+        .iter()
+        .map(|(k, yes, of)| format!("{k} {yes} of {of}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Counts per key, in first-seen order: (key, how many said yes, of how many).

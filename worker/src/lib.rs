@@ -374,9 +374,6 @@ fn train_and_evaluate(
         }
         Ok(())
     };
-    let shown = |v: Option<f64>, digits: usize| {
-        v.map_or_else(|| "none".to_string(), |x| format!("{x:.digits$}"))
-    };
     // The final checkpoint's CoT at the convergence check's speed.
     let mut final_cot = None;
     for (protocol, episodes) in spec.evaluation_plan() {
@@ -450,6 +447,11 @@ fn train_and_evaluate(
     Ok(Attempt::Finished)
 }
 
+/// A measure for the log: `digits` decimals, or "none".
+fn shown(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "none".to_string(), |x| format!("{x:.digits$}"))
+}
+
 /// Stores one protocol's episodes: its stored name, commanded speed, the
 /// summaries and the update of the checkpoint they evaluated where it is not
 /// the last.
@@ -504,8 +506,8 @@ fn check_convergence(
     tracing::info!(
         "run {run_id}: CoT at {} m/s {} at update {update}, {} at the end{change}",
         run::CONVERGENCE_SPEED,
-        report.cot.map_or("none".into(), |c| format!("{c:.3}")),
-        final_cot.map_or("none".into(), |c| format!("{c:.3}")),
+        shown(report.cot, 3),
+        shown(final_cot, 3),
     );
     upload(
         run::CONVERGENCE_PROTOCOL,

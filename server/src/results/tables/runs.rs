@@ -4,8 +4,8 @@
 
 use crate::results::records::{FIXED_SPEED, FORWARD_PHASE, finite};
 use crate::results::reduce::mean;
+use crate::results::tables::{ms, number};
 use crate::store::StudyEpisode;
-use analysis::describe::mean_sd;
 use analysis::report::{Cell, Column, Table};
 use locomotion::metrics::EpisodeRecord;
 use locomotion::run::{CONVERGED_CHANGE, CONVERGENCE_PROTOCOL, CONVERGENCE_SPEED};
@@ -58,7 +58,6 @@ pub(crate) fn runs(study: &str, labels: &[(String, String)], episodes: &[StudyEp
                 Block::Fixed(mm) => ("fixed speed", Cell::Number(*mm as f64 / 1000.0)),
                 Block::Phase => ("forward-only", Cell::Missing),
             };
-            let number = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
             rows.push(vec![
                 Cell::Text(label.clone()),
                 Cell::Count(*seed as i64),
@@ -152,7 +151,6 @@ pub(crate) fn convergence(
                 checked += 1;
                 converged += usize::from(v);
             }
-            let number = |v: Option<f64>| v.map(Cell::Number).unwrap_or(Cell::Missing);
             rows.push(vec![
                 Cell::Text(label.clone()),
                 Cell::Count(*seed as i64),
@@ -170,10 +168,7 @@ pub(crate) fn convergence(
         // The condition's means and spreads across its runs, beside them
         // (issue 18 also asks for an across-seed s.d. of CoT within 3 % of
         // the mean).
-        let spread = |v: &[f64]| match v.len() {
-            0 | 1 => Cell::Missing,
-            _ => mean_sd(v).map(Cell::MeanSd).unwrap_or(Cell::Missing),
-        };
+        let spread = |v: &[f64]| if v.len() > 1 { ms(v) } else { Cell::Missing };
         if finals.len() > 1 {
             rows.push(vec![
                 Cell::Text(format!("{label} (mean ± s.d.)")),
