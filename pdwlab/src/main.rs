@@ -703,7 +703,30 @@ fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -
         .install(f)
 }
 
+/// Keeps freed memory in the process instead of handing it back to the
+/// kernel after every tensor. candle allocates each intermediate of a PPO
+/// minibatch afresh (a few MB each at laptop scale); with glibc's defaults
+/// those pages were unmapped or trimmed on free and faulted in and zeroed
+/// again on the next allocation: about a million page faults in 30 laptop
+/// updates, and a third of the learner's time (`pdwlab bench train`,
+/// December 2026: learn 0.33 → 0.20 s per update, with about 9,000 faults).
+/// Numerics do not change: only where the buffers live.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // Blocks up to 32 MB (glibc's largest mmap threshold) come from the
+        // heap, and the heap's free top is only given back above 1 GB.
+        // SAFETY: mallopt(3) only sets allocator parameters; it is called
+        // before any other thread exists.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        }
+    }
+}
+
 fn main() -> Result<()> {
+    keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),

@@ -216,11 +216,29 @@ pub struct Rollout {
     keep: Vec<f32>,
     actor_state: Option<LstmState>,
     critic_state: Option<LstmState>,
+    /// The mirror images of `obs`, `critic_obs` and `actions`, with
+    /// symmetry on: formed once per update rather than once per minibatch
+    /// and epoch (each row's image is the same in every epoch).
+    mirrored: Option<MirroredRollout>,
 }
 
-/// The samples of one minibatch as tensors.
+#[derive(Clone, Debug)]
+struct MirroredRollout {
+    obs: Vec<f32>,
+    critic_obs: Vec<f32>,
+    actions: Vec<f32>,
+}
+
+/// The samples of one minibatch as tensors. With symmetry the tensors
+/// the mirrored samples enter hold the `samples` collected rows followed by
+/// their `samples` mirror images: `obs` whenever the actor sees the mirror
+/// (`actor_mirrored`), the critic's inputs and targets with augmentation
+/// (`augmented`). `old_mu` is always the collected rows only.
 #[derive(Clone, Debug)]
 pub struct Minibatch {
+    samples: usize,
+    actor_mirrored: bool,
+    augmented: bool,
     obs: Tensor,
     critic_obs: Tensor,
     actions: Tensor,
@@ -233,15 +251,6 @@ pub struct Minibatch {
     keep: Option<Tensor>,
     actor_state: Option<LstmState>,
     critic_state: Option<LstmState>,
-    /// The mirror images of `obs`, `critic_obs` and `actions`, with symmetry on.
-    mirrored: Option<MirroredBatch>,
-}
-
-#[derive(Clone, Debug)]
-struct MirroredBatch {
-    obs: Tensor,
-    critic_obs: Tensor,
-    actions: Tensor,
 }
 
 /// `f(0)`, …, `f(n − 1)`, run as many at a time as the current rayon pool
@@ -591,6 +600,7 @@ impl Trainer {
             keep: vec![1.0; t_len * n],
             actor_state: self.actor_state.clone(),
             critic_state: self.critic_state.clone(),
+            mirrored: None,
         };
         let mut rewards = Vec::with_capacity(t_len * n);
         let mut dones = Vec::with_capacity(t_len * n);
@@ -706,6 +716,11 @@ impl Trainer {
         for a in &mut r.advantages {
             *a = ((*a as f64 - mean) / (std + 1e-8)) as f32;
         }
+        r.mirrored = self.mirror.as_ref().map(|m| MirroredRollout {
+            obs: m.obs.apply_rows(&r.obs),
+            critic_obs: m.critic_obs.apply_rows(&r.critic_obs),
+            actions: m.actions.apply_rows(&r.actions),
+        });
         Ok(r)
     }
 
@@ -760,11 +775,6 @@ impl Trainer {
     fn minibatch(&self, r: &Rollout, g: &[usize]) -> Result<Minibatch> {
         let [n, od, cd, ad] = self.dims;
         let recurrent = self.config.arch.is_recurrent();
-        let gather = |src: &[f32], dim: usize, rows: &[usize]| -> Vec<f32> {
-            rows.iter()
-                .flat_map(|&k| src[k * dim..(k + 1) * dim].iter().copied())
-                .collect()
-        };
         // For an LSTM: rows t · B + b for every t, envs b of the group (time-major).
         let rows: Vec<usize> = if recurrent {
             (0..r.steps)
@@ -774,12 +784,33 @@ impl Trainer {
             g.to_vec()
         };
         let k = rows.len();
+        // Symmetry is feed-forward only (validated), so rows are samples.
+        let sym = self.config.symmetry.as_ref().zip(r.mirrored.as_ref());
+        let augmented = sym.is_some_and(|(s, _)| s.augment);
+        let actor_mirrored = sym.is_some_and(|(s, _)| s.augment || s.mirror_loss_coef > 0.0);
+        let mirrored = sym.map(|(_, m)| m);
+        // The rows of `src` (`dim` columns), then those of `then` when given:
+        // the mirror images, or the same rows again for the targets the
+        // mirrored samples share with the collected ones.
+        let gather = |src: &[f32], then: Option<&[f32]>, dim: usize| -> Vec<f32> {
+            let mut out = Vec::with_capacity(k * dim * (1 + then.is_some() as usize));
+            for part in std::iter::once(src).chain(then) {
+                for &row in &rows {
+                    out.extend_from_slice(&part[row * dim..(row + 1) * dim]);
+                }
+            }
+            out
+        };
+        let mirror_of =
+            |want: bool, pick: fn(&MirroredRollout) -> &[f32]| mirrored.filter(|_| want).map(pick);
+        let twice = |src: &[f32]| gather(src, augmented.then_some(src), 1);
+        let ka = k * (1 + augmented as usize);
         let (dt, dev) = (self.dtype, &self.device);
-        let seq = |v: Vec<f32>, d: usize| -> Result<Tensor> {
+        let seq = |v: Vec<f32>, rows: usize, d: usize| -> Result<Tensor> {
             if recurrent {
                 tensor(&v, &[r.steps, g.len(), d], dt, dev)
             } else {
-                tensor(&v, &[k, d], dt, dev)
+                tensor(&v, &[rows, d], dt, dev)
             }
         };
         let idx = Tensor::from_vec(
@@ -787,33 +818,35 @@ impl Trainer {
             g.len(),
             dev,
         )?;
-        let (obs, critic_obs, actions) = (
-            gather(&r.obs, od, &rows),
-            gather(&r.critic_obs, cd, &rows),
-            gather(&r.actions, ad, &rows),
-        );
-        // Symmetry is feed-forward only (validated), so rows are samples.
-        let mirrored = match &self.mirror {
-            Some(m) => Some(MirroredBatch {
-                obs: tensor(&m.obs.apply_rows(&obs), &[k, od], dt, dev)?,
-                critic_obs: tensor(&m.critic_obs.apply_rows(&critic_obs), &[k, cd], dt, dev)?,
-                actions: tensor(&m.actions.apply_rows(&actions), &[k, ad], dt, dev)?,
-            }),
-            None => None,
-        };
         Ok(Minibatch {
-            obs: seq(obs, od)?,
-            critic_obs: seq(critic_obs, cd)?,
-            actions: tensor(&actions, &[k, ad], dt, dev)?,
-            old_log_probs: tensor(&gather(&r.log_probs, 1, &rows), &[k], dt, dev)?,
-            old_mu: tensor(&gather(&r.mu, ad, &rows), &[k, ad], dt, dev)?,
+            samples: k,
+            actor_mirrored,
+            augmented,
+            obs: seq(
+                gather(&r.obs, mirror_of(actor_mirrored, |m| &m.obs), od),
+                k * (1 + actor_mirrored as usize),
+                od,
+            )?,
+            critic_obs: seq(
+                gather(&r.critic_obs, mirror_of(augmented, |m| &m.critic_obs), cd),
+                ka,
+                cd,
+            )?,
+            actions: tensor(
+                &gather(&r.actions, mirror_of(augmented, |m| &m.actions), ad),
+                &[ka, ad],
+                dt,
+                dev,
+            )?,
+            old_log_probs: tensor(&twice(&r.log_probs), &[ka], dt, dev)?,
+            old_mu: tensor(&gather(&r.mu, None, ad), &[k, ad], dt, dev)?,
             old_sigma: tensor(&r.sigma, &[ad], dt, dev)?,
-            old_values: tensor(&gather(&r.values, 1, &rows), &[k], dt, dev)?,
-            returns: tensor(&gather(&r.returns, 1, &rows), &[k], dt, dev)?,
-            advantages: tensor(&gather(&r.advantages, 1, &rows), &[k], dt, dev)?,
+            old_values: tensor(&twice(&r.values), &[ka], dt, dev)?,
+            returns: tensor(&twice(&r.returns), &[ka], dt, dev)?,
+            advantages: tensor(&twice(&r.advantages), &[ka], dt, dev)?,
             keep: if recurrent {
                 Some(tensor(
-                    &gather(&r.keep, 1, &rows),
+                    &gather(&r.keep, None, 1),
                     &[r.steps, g.len()],
                     dt,
                     dev,
@@ -827,7 +860,6 @@ impl Trainer {
                 .as_ref()
                 .map(|s| s.select(&idx))
                 .transpose()?,
-            mirrored,
         })
     }
 
@@ -840,73 +872,52 @@ impl Trainer {
                 _ => Ok(net.forward(x, None)?.0),
             }
         };
-        let sym = self.config.symmetry.as_ref().zip(mb.mirrored.as_ref());
-        let augment = sym.is_some_and(|(s, _)| s.augment);
-        let mirror_coef = sym.map_or(0.0, |(s, _)| s.mirror_loss_coef);
-        // With symmetry the actor also sees the mirrored states (one pass over
-        // both halves); with augmentation the critic does too, and the mirrored
-        // samples carry the originals' advantages, returns and old values.
-        let (mu, mu_all) = match sym {
-            Some((_, m)) if augment || mirror_coef > 0.0 => {
-                let k = mb.obs.dim(0)?;
-                let all = self
-                    .actor
-                    .forward(&Tensor::cat(&[&mb.obs, &m.obs], 0)?, None)?
-                    .0;
-                (all.narrow(0, 0, k)?, Some(all))
-            }
-            _ => (run(&self.actor, &mb.obs, &mb.actor_state)?, None),
+        let mirror_coef = match &self.config.symmetry {
+            Some(s) if mb.actor_mirrored => s.mirror_loss_coef,
+            _ => 0.0,
         };
-        let twice = |t: &Tensor| Tensor::cat(&[t, t], 0);
-        let (values, actions, old_log_probs, advantages, old_values, returns) = match sym {
-            Some((_, m)) if augment => (
-                self.critic
-                    .forward(&Tensor::cat(&[&mb.critic_obs, &m.critic_obs], 0)?, None)?
-                    .0
-                    .squeeze(1)?,
-                Tensor::cat(&[&mb.actions, &m.actions], 0)?,
-                twice(&mb.old_log_probs)?,
-                twice(&mb.advantages)?,
-                twice(&mb.old_values)?,
-                twice(&mb.returns)?,
-            ),
-            _ => (
-                run(&self.critic, &mb.critic_obs, &mb.critic_state)?.squeeze(1)?,
-                mb.actions.clone(),
-                mb.old_log_probs.clone(),
-                mb.advantages.clone(),
-                mb.old_values.clone(),
-                mb.returns.clone(),
-            ),
+        // With symmetry the actor's pass is over both halves of `obs`; with
+        // augmentation the critic's is too, and the policy's loss covers both
+        // halves (the mirrored samples carry the originals' advantages,
+        // returns and old values, laid out so by `minibatch`).
+        let k = mb.samples;
+        let mu_all = run(&self.actor, &mb.obs, &mb.actor_state)?;
+        let mu = if mb.actor_mirrored {
+            mu_all.narrow(0, 0, k)?
+        } else {
+            mu_all.clone()
         };
-        let policy_mu = match (&mu_all, augment) {
-            (Some(all), true) => all.clone(),
-            _ => mu.clone(),
-        };
-        let mirror_loss = match (sym, &mu_all) {
-            (Some(_), Some(all)) if mirror_coef > 0.0 => {
-                let k = mu.dim(0)?;
-                let p = &self
-                    .mirror
-                    .as_ref()
-                    .ok_or(RlError::Env("no mirror".into()))?
-                    .actions;
-                let (dt, dev) = (self.dtype, &self.device);
-                let src = Tensor::from_vec(
-                    p.source.iter().map(|&i| i as u32).collect::<Vec<_>>(),
-                    p.len(),
-                    dev,
-                )?;
-                let sign = tensor(&p.sign, &[p.len()], dt, dev)?;
-                let target = mu.detach().index_select(&src, 1)?.broadcast_mul(&sign)?;
-                Some(all.narrow(0, k, k)?.sub(&target)?.sqr()?.mean_all()?)
-            }
-            _ => None,
+        let values = run(&self.critic, &mb.critic_obs, &mb.critic_state)?.squeeze(1)?;
+        let (actions, old_log_probs, advantages, old_values, returns) = (
+            &mb.actions,
+            &mb.old_log_probs,
+            &mb.advantages,
+            &mb.old_values,
+            &mb.returns,
+        );
+        let policy_mu = if mb.augmented { &mu_all } else { &mu };
+        let mirror_loss = if mirror_coef > 0.0 {
+            let p = &self
+                .mirror
+                .as_ref()
+                .ok_or(RlError::Env("no mirror".into()))?
+                .actions;
+            let (dt, dev) = (self.dtype, &self.device);
+            let src = Tensor::from_vec(
+                p.source.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+                p.len(),
+                dev,
+            )?;
+            let sign = tensor(&p.sign, &[p.len()], dt, dev)?;
+            let target = mu.detach().index_select(&src, 1)?.broadcast_mul(&sign)?;
+            Some(mu_all.narrow(0, k, k)?.sub(&target)?.sqr()?.mean_all()?)
+        } else {
+            None
         };
         let log_std = self.log_std.as_tensor();
         let ad = self.dims[3] as f64;
         // log N(a; μ, σ) summed over action dimensions.
-        let z = actions.sub(&policy_mu)?.broadcast_div(&log_std.exp()?)?;
+        let z = actions.sub(policy_mu)?.broadcast_div(&log_std.exp()?)?;
         let log_prob = z
             .sqr()?
             .affine(-0.5, 0.0)?
@@ -916,16 +927,16 @@ impl Trainer {
         let log_prob = log_prob?;
         let entropy = log_std.sum_all()?.affine(1.0, ad * 0.5 * (1.0 + LN_2PI))?;
 
-        let ratio = log_prob.sub(&old_log_probs)?.exp()?;
+        let ratio = log_prob.sub(old_log_probs)?.exp()?;
         let surr = advantages.mul(&ratio)?.neg()?;
         let surr_clipped = advantages.mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?.neg()?;
         let surrogate = surr.maximum(&surr_clipped)?.mean_all()?;
 
-        let v_clipped = old_values.add(&values.sub(&old_values)?.clamp(-eps, eps)?)?;
+        let v_clipped = old_values.add(&values.sub(old_values)?.clamp(-eps, eps)?)?;
         let value_loss = values
-            .sub(&returns)?
+            .sub(returns)?
             .sqr()?
-            .maximum(&v_clipped.sub(&returns)?.sqr()?)?
+            .maximum(&v_clipped.sub(returns)?.sqr()?)?
             .mean_all()?;
 
         let mut total = surrogate
