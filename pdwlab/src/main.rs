@@ -715,12 +715,19 @@ fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
         // Blocks up to 32 MB (glibc's largest mmap threshold) come from the
-        // heap, and the heap's free top is only given back above 1 GB.
+        // heap, and the heap's free top is only given back above 1 GB. One
+        // arena: the trainer runs on rayon's threads, whose own arenas are
+        // heaps of at most 64 MB, where the paper scale's tensors (25 MB
+        // each for the LSTM) do not fit and were mapped and unmapped again
+        // (`pdwlab bench ppo --policy lstm`: 3.3 M page faults against
+        // 0.17 M, the update 12 % faster). Tensors are few and large, so
+        // threads seldom wait on the one arena's lock.
         // SAFETY: mallopt(3) only sets allocator parameters; it is called
         // before any other thread exists.
         unsafe {
             libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
             libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+            libc::mallopt(libc::M_ARENA_MAX, 1);
         }
     }
 }
