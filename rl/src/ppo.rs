@@ -888,13 +888,6 @@ impl Trainer {
             mu_all.clone()
         };
         let values = run(&self.critic, &mb.critic_obs, &mb.critic_state)?.squeeze(1)?;
-        let (actions, old_log_probs, advantages, old_values, returns) = (
-            &mb.actions,
-            &mb.old_log_probs,
-            &mb.advantages,
-            &mb.old_values,
-            &mb.returns,
-        );
         let policy_mu = if mb.augmented { &mu_all } else { &mu };
         let mirror_loss = if mirror_coef > 0.0 {
             let p = &self
@@ -917,7 +910,7 @@ impl Trainer {
         let log_std = self.log_std.as_tensor();
         let ad = self.dims[3] as f64;
         // log N(a; μ, σ) summed over action dimensions.
-        let z = actions.sub(policy_mu)?.broadcast_div(&log_std.exp()?)?;
+        let z = mb.actions.sub(policy_mu)?.broadcast_div(&log_std.exp()?)?;
         let log_prob = z
             .sqr()?
             .affine(-0.5, 0.0)?
@@ -927,16 +920,21 @@ impl Trainer {
         let log_prob = log_prob?;
         let entropy = log_std.sum_all()?.affine(1.0, ad * 0.5 * (1.0 + LN_2PI))?;
 
-        let ratio = log_prob.sub(old_log_probs)?.exp()?;
-        let surr = advantages.mul(&ratio)?.neg()?;
-        let surr_clipped = advantages.mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?.neg()?;
+        let ratio = log_prob.sub(&mb.old_log_probs)?.exp()?;
+        let surr = mb.advantages.mul(&ratio)?.neg()?;
+        let surr_clipped = mb
+            .advantages
+            .mul(&ratio.clamp(1.0 - eps, 1.0 + eps)?)?
+            .neg()?;
         let surrogate = surr.maximum(&surr_clipped)?.mean_all()?;
 
-        let v_clipped = old_values.add(&values.sub(old_values)?.clamp(-eps, eps)?)?;
+        let v_clipped = mb
+            .old_values
+            .add(&values.sub(&mb.old_values)?.clamp(-eps, eps)?)?;
         let value_loss = values
-            .sub(returns)?
+            .sub(&mb.returns)?
             .sqr()?
-            .maximum(&v_clipped.sub(returns)?.sqr()?)?
+            .maximum(&v_clipped.sub(&mb.returns)?.sqr()?)?
             .mean_all()?;
 
         let mut total = surrogate
