@@ -133,6 +133,7 @@ impl RunSpec {
         c.minibatches = self.scale.minibatches;
         c.update_shards = self.scale.update_shards;
         c.learning_rate = self.scale.learning_rate;
+        c.desired_kl = Some(self.scale.desired_kl);
         c.normalize_obs = self.scale.normalize_obs;
         c.entropy_coef = self.scale.entropy_coef;
         c.init_std = self.scale.init_noise_std;

@@ -218,6 +218,10 @@ settings! {
         update_shards: usize = 1,
         /// Initial learning rate (1e-3, KL-adaptive).
         learning_rate: f64 = 1e-3,
+        /// The adaptive learning rate's KL target (tab:impl_ppo: 0.01):
+        /// rsl_rl's rule divides the rate by 1.5 above twice this and
+        /// multiplies it by 1.5 below half of it, every minibatch.
+        desired_kl: f64 = 0.01,
         /// Running observation normalisation (off in the paper's G1 setup).
         normalize_obs: bool = false,
         /// PPO entropy coefficient (tab:impl_ppo: 0.01).
@@ -226,7 +230,7 @@ settings! {
         /// `init_noise_std`; the paper does not print it).
         init_noise_std: f64 = 1.0,
         /// Not in the paper (0, off): over this last fraction of the
-        /// updates the adaptive learning rate's KL target (0.01) shrinks
+        /// updates the adaptive learning rate's KL target (`desired_kl`) shrinks
         /// linearly to zero, so that the policy settles before it is
         /// evaluated. At 15,000 updates the KL rule settles it by itself;
         /// a short run stops while the policy still moves.
@@ -560,6 +564,12 @@ impl Scale {
             return Err(bad(
                 "learning_rate",
                 format!("must be positive, got {}", self.learning_rate),
+            ));
+        }
+        if !(self.desired_kl > 0.0 && self.desired_kl.is_finite()) {
+            return Err(bad(
+                "desired_kl",
+                format!("must be positive, got {}", self.desired_kl),
             ));
         }
         if !(self.init_noise_std > 0.0 && self.init_noise_std.is_finite()) {

@@ -341,6 +341,18 @@ fn the_settle_fraction_shrinks_the_kl_target_over_the_last_updates() {
 }
 
 #[test]
+fn the_kl_target_is_a_scale_key_that_reaches_the_ppo_settings() {
+    assert_eq!(smoke_spec(1, &[]).ppo_config().desired_kl, Some(0.01));
+    let spec = smoke_spec(1, &["desired_kl=0.02"]);
+    assert_eq!(spec.ppo_config().desired_kl, Some(0.02));
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    for bad in ["desired_kl=0", "desired_kl=-0.01"] {
+        let e = override_err(&mut c, &mut s, bad);
+        assert!(e.contains("desired_kl") && e.contains("positive"), "{e}");
+    }
+}
+
+#[test]
 fn convergence_is_judged_from_the_last_checkpoint_at_four_fifths_of_training() {
     let scale = |updates, checkpoint_every| Scale {
         updates,

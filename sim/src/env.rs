@@ -23,6 +23,17 @@ use crate::sensor::SensorFrame;
 /// Nominal gravity magnitude [m/s²] (tab:impl_sim, deployment gravity (0, 0, −9.81)).
 pub const G: f32 = 9.81;
 
+/// The contact solver's schedule per physics step, the same in both
+/// engines: projected Gauss–Seidel sweeps of the biased pass (whose
+/// velocities move the positions) and of the relax pass (whose velocities
+/// are kept), friction solved in both. rapier's defaults are one sweep of
+/// each with friction in the relax pass only; at those the engines' walking
+/// gaits disagreed by up to 4 % in CoT and 7 % in step events (`pdwlab bench
+/// engines`, December 2026), because an unconverged solve depends on the
+/// order of its rows, and the two engines order them differently.
+pub(crate) const BIASED_SWEEPS: usize = 4;
+pub(crate) const RELAX_SWEEPS: usize = 2;
+
 /// Solver and timing settings shared by every environment of a batch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {

@@ -20,7 +20,11 @@
 //!   ratio 10 against a fixed body, speculative contacts within 2 cm, at
 //!   most 3 m/s of penetration recovery);
 //! - a biased pass whose velocities move the positions, then an unbiased
-//!   (relax) pass whose velocities are kept, as rapier's TGS-soft does;
+//!   (relax) pass whose velocities are kept, as rapier's TGS-soft does, with
+//!   the same number of sweeps in both engines and friction in both passes
+//!   (`env::BIASED_SWEEPS`; rapier is set to them);
+//! - joint limits enabled within the prediction distance, speculatively
+//!   (rapier's multibody limits are patched to do the same, PDWLAB_PATCH.md);
 //! - contact points where rapier's capsule, sphere and box against a
 //!   half-space put them: the end spheres of a capsule, the centre of a
 //!   sphere, the corners of a box.
@@ -30,7 +34,7 @@
 
 use rapier3d::prelude::{Rotation, Vector};
 
-use crate::env::{BodySetup, G, SimConfig};
+use crate::env::{BIASED_SWEEPS, BodySetup, G, RELAX_SWEEPS, SimConfig};
 use crate::error::SimError;
 use crate::math::Transform;
 use crate::model::Model;
@@ -50,11 +54,6 @@ const LIMIT_FREQUENCY_HZ: f64 = 1.0e6;
 const LIMIT_DAMPING_RATIO: f64 = 1.0;
 /// rapier's `normalized_max_corrective_velocity` [m/s].
 const MAX_CORRECTIVE_VELOCITY: f64 = 3.0;
-/// Gauss–Seidel sweeps of the biased and of the relax pass. rapier runs one
-/// of each with warm starting; the planar rows are so few that more sweeps
-/// cost little and converge the contact forces further.
-const BIASED_SWEEPS: usize = 4;
-const RELAX_SWEEPS: usize = 2;
 /// Largest deviation from a rotation about y (matrix entries, axis
 /// components) that still counts as planar.
 const PLANAR_TOLERANCE: f64 = 1e-9;

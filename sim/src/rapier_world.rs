@@ -4,7 +4,7 @@
 
 use rapier3d::prelude::*;
 
-use crate::env::{BodySetup, G, SimConfig};
+use crate::env::{BIASED_SWEEPS, BodySetup, G, RELAX_SWEEPS, SimConfig};
 use crate::error::SimError;
 use crate::math::V3;
 use crate::model::Model;
@@ -94,6 +94,11 @@ impl RapierWorld {
         p.num_solver_iterations = config.solver_iterations;
         // No CCD: the robot moves a few mm per 5 ms step against a half-space.
         p.max_ccd_substeps = 0;
+        // The contact solver's schedule of the planar engine (`BIASED_SWEEPS`):
+        // without it the engines' walking gaits disagree.
+        p.num_internal_pgs_iterations = BIASED_SWEEPS;
+        p.num_internal_stabilization_iterations = RELAX_SWEEPS;
+        p.friction_in_bias_pass = true;
 
         // Floor: a half-space, friction 1 combined multiplicatively with each
         // body's sampled coefficient (as Isaac Lab's terrain material does).
@@ -561,11 +566,24 @@ impl RapierWorld {
         };
         let p = rb.position();
         let rot = p.rotation;
-        let w = rb.angvel();
-        // rapier reports the centre-of-mass velocity; the base velocity is
-        // that of the root link's origin.
+        // The root link's velocity from the multibody's own state, as in
+        // `energy`: the rigid body's `linvel`/`angvel` copies are those of
+        // the previous physics step (measured: exactly the planar engine's
+        // value one 5 ms step earlier), so the policy would observe a base
+        // velocity 5 ms old. The Jacobian gives the centre of mass's
+        // velocity; the base velocity is that of the root link's origin.
+        let qd = mb.generalized_velocity();
+        let (v_com, w) = if qd.is_empty() {
+            (Vector::ZERO, Vector::ZERO)
+        } else {
+            let vel = mb.body_jacobian(self.root_link) * qd;
+            (
+                Vector::new(vel[0], vel[1], vel[2]),
+                Vector::new(vel[3], vel[4], vel[5]),
+            )
+        };
         let com_world = rot * self.root_com_local;
-        let v = rb.linvel() - w.cross(com_world);
+        let v = v_com - w.cross(com_world);
         frame.set_base(p.translation, rot, v, w, gravity);
     }
 

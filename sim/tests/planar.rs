@@ -182,6 +182,99 @@ fn planar_and_rapier_agree_in_flight_under_tilted_gravity() {
     );
 }
 
+/// Targets that step in place: each leg in turn flexes hip, knee and ankle
+/// (−0.4, +0.8, −0.4 rad at the peak) for half of a 1.05 s cycle and puts its
+/// foot down again, so that every half cycle has a touchdown.
+fn stepping(home: &[f32], s: usize) -> Vec<f32> {
+    let t = s as f32 * 0.02;
+    home.iter()
+        .enumerate()
+        .map(|(i, q)| {
+            let phase = if i < 3 { 0.0 } else { std::f32::consts::PI };
+            let lift = 0.8 * (6.0 * t + phase).sin().max(0.0);
+            q + [-0.5, 1.0, -0.5][i % 3] * lift
+        })
+        .collect()
+}
+
+#[test]
+fn planar_and_rapier_agree_through_touchdowns() {
+    // 1.2 s of stepping in place at the policy's gains: two touchdowns,
+    // double support and lift-off, where walking gaits live. The engines
+    // disagreed here while rapier solved contacts with its own defaults (one
+    // sweep of each pass, friction in the relax pass only): a touchdown
+    // force of 283 N against 139 N, the base 4.6 mm apart after 1 s.
+    let mut r = env_of(sagittal_model(), Engine::Rapier, SimConfig::default(), 0);
+    let mut p = env_of(sagittal_model(), Engine::Planar, SimConfig::default(), 0);
+    let h = home(&r);
+    let (mut dx, mut dpitch, mut dq, mut dfz) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+    let mut touchdowns = 0;
+    let mut was_in_air = [false; 2];
+    for s in 0..60 {
+        let targets = stepping(&h, s);
+        let fr = r.step(&targets).unwrap().clone();
+        let fp = p.step(&targets).unwrap();
+        dx = dx.max((fr.base_pos[0] - fp.base_pos[0]).abs());
+        dx = dx.max((fr.base_pos[2] - fp.base_pos[2]).abs());
+        dpitch = dpitch.max((fr.base_quat[1] - fp.base_quat[1]).abs());
+        for (a, b) in fr.q.iter().zip(&fp.q) {
+            dq = dq.max((a - b).abs());
+        }
+        for (foot, (a, b)) in fr.foot_fz.iter().zip(&fp.foot_fz).enumerate() {
+            // Force differences relative to the larger force, with 10 N of slack.
+            dfz = dfz.max((a - b).abs() / (10.0 + a.abs().max(b.abs())));
+            if *b > 0.0 && was_in_air[foot] {
+                touchdowns += 1;
+            }
+            was_in_air[foot] = *b == 0.0;
+        }
+    }
+    eprintln!(
+        "stepping, rapier vs planar: |Δx|,|Δz| {dx} |Δq_y| {dpitch} |Δq| {dq} foot Fz {:.1} %, {touchdowns} touchdowns",
+        100.0 * dfz
+    );
+    assert!(touchdowns >= 2, "the feet must come down ({touchdowns})");
+    assert!(dx < 1.5e-3, "the base position differs by {dx} m");
+    assert!(
+        dpitch < 1e-3,
+        "the base pitch quaternion differs by {dpitch}"
+    );
+    assert!(dq < 3e-3, "a joint angle differs by {dq} rad");
+    assert!(dfz < 0.08, "a foot force differs by {:.1} %", 100.0 * dfz);
+}
+
+#[test]
+fn both_engines_report_the_base_velocity_the_step_ends_with() {
+    // In free fall, semi-implicit Euler moves the base by Δt v⁺: the velocity
+    // reported after a physics step must be the one its positions moved
+    // with. rapier's rigid-body copy of a multibody link's velocity is one
+    // step old (off by g Δt = 0.049 m/s here), and the policy observed it.
+    let config = SimConfig {
+        decimation: 1,
+        ..SimConfig::default()
+    };
+    for engine in [Engine::Rapier, Engine::Planar] {
+        let mut e = env_of(lifted(10.0), engine, config.clone(), 0);
+        let dt = config.physics_dt;
+        let h = home(&e);
+        let pitch = |q: [f32; 4]| 2.0 * q[1].atan2(q[3]);
+        let (mut z, mut phi) = (e.frame().base_pos[2], pitch(e.frame().base_quat));
+        let (mut dv, mut dw) = (0.0f32, 0.0f32);
+        for s in 0..100 {
+            let f = e.step(&swing(&h, s / 4)).unwrap();
+            dv = dv.max((f.lin_vel_world[2] - (f.base_pos[2] - z) / dt).abs());
+            dw = dw.max((f.ang_vel_world[1] - (pitch(f.base_quat) - phi) / dt).abs());
+            (z, phi) = (f.base_pos[2], pitch(f.base_quat));
+        }
+        eprintln!("{engine:?}: |v_z − Δz/Δt| {dv} m/s, |ω_y − Δφ/Δt| {dw} rad/s");
+        assert!(dv < 1e-3, "{engine:?}: v_z differs from Δz/Δt by {dv} m/s");
+        assert!(
+            dw < 1e-3,
+            "{engine:?}: ω_y differs from Δφ/Δt by {dw} rad/s"
+        );
+    }
+}
+
 /// Floating with g̃ = 0 (the field cancels g0 on every body), the legs
 /// swinging for 1 s at physics step `dt`: (Σ τ Δq, ΔKE, Σ |τ Δq|) [J].
 fn floating_work_and_energy(dt: f32) -> (f64, f64, f64) {
