@@ -28,9 +28,10 @@ pub const G: f32 = 9.81;
 /// velocities move the positions) and of the relax pass (whose velocities
 /// are kept), friction solved in both. rapier's defaults are one sweep of
 /// each with friction in the relax pass only; at those the engines' walking
-/// gaits disagreed by up to 4 % in CoT and 7 % in step events (`pdwlab bench
-/// engines`, December 2026), because an unconverged solve depends on the
-/// order of its rows, and the two engines order them differently.
+/// gaits at 1.0 m/s disagreed by up to 4.3 % in CoT and 7.1 % in step events
+/// (`pdwlab bench engines` on four laptop policies, December 2026), because
+/// an unconverged solve depends on the order of its rows, and the two
+/// engines order them differently.
 pub(crate) const BIASED_SWEEPS: usize = 4;
 pub(crate) const RELAX_SWEEPS: usize = 2;
 
