@@ -323,6 +323,41 @@ fn planar_work_converges_to_the_kinetic_energy_change() {
 }
 
 #[test]
+fn both_engines_stop_a_joint_at_its_limit_without_passing_it() {
+    // In the air, the left knee's target ramped through its lower limit at
+    // 0.5 rad/s: a joint that reaches a limit slowly stops on it. Both
+    // engines' limits are speculative (within 0.02 rad); rapier's used to act
+    // only once passed (vendor/rapier3d/PDWLAB_PATCH.md), so the knee crossed
+    // it on every step it pressed there and was kicked back.
+    let config = SimConfig {
+        decimation: 1,
+        ..SimConfig::default()
+    };
+    for engine in [Engine::Rapier, Engine::Planar] {
+        let mut e = env_of(lifted(10.0), engine, config.clone(), 0);
+        e.set_gravity([0.0, 0.0, 0.0]);
+        let lower = e.model().actuators[1].limits.0;
+        let mut targets = home(&e);
+        let start = targets[1];
+        let mut past = 0.0f64;
+        for s in 0..400 {
+            targets[1] = start - 0.0025 * s as f32;
+            let f = e.step(&targets).unwrap();
+            past = past.max(lower - f.q[1] as f64);
+        }
+        eprintln!("{engine:?}: the knee passed its limit by at most {past} rad");
+        assert!(
+            targets[1] < (lower - 0.3) as f32,
+            "the target must pass the limit"
+        );
+        assert!(
+            past < 1e-4,
+            "{engine:?}: the knee passed its limit by {past} rad"
+        );
+    }
+}
+
+#[test]
 fn planar_joint_limits_stop_the_joint() {
     // In the air, the left knee driven 1 rad below its lower limit and the
     // right ankle 1 rad above its upper one, for 1 s.
