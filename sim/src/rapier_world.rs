@@ -572,16 +572,7 @@ impl RapierWorld {
         // value one 5 ms step earlier), so the policy would observe a base
         // velocity 5 ms old. The Jacobian gives the centre of mass's
         // velocity; the base velocity is that of the root link's origin.
-        let qd = mb.generalized_velocity();
-        let (v_com, w) = if qd.is_empty() {
-            (Vector::ZERO, Vector::ZERO)
-        } else {
-            let vel = mb.body_jacobian(self.root_link) * qd;
-            (
-                Vector::new(vel[0], vel[1], vel[2]),
-                Vector::new(vel[3], vel[4], vel[5]),
-            )
-        };
+        let (v_com, w) = link_velocity(mb, self.root_link).unwrap_or((Vector::ZERO, Vector::ZERO));
         let com_world = rot * self.root_com_local;
         let v = v_com - w.cross(com_world);
         frame.set_base(p.translation, rot, v, w, gravity);
@@ -626,12 +617,9 @@ impl RapierWorld {
             }
             let com = rb.position().transform_point(mp.local_com);
             pe += m * G as f64 * com.z as f64;
-            if qd.is_empty() {
+            let Some((v, w)) = link_velocity(mb, link.link_id()) else {
                 continue;
-            }
-            let vel = mb.body_jacobian(link.link_id()) * qd;
-            let v = Vector::new(vel[0], vel[1], vel[2]);
-            let w = Vector::new(vel[3], vel[4], vel[5]);
+            };
             // ω in the principal axes of the body's inertia.
             let axes = rb.rotation() * mp.principal_inertia_local_frame;
             let wl = axes.inverse() * w;
@@ -645,6 +633,22 @@ impl RapierWorld {
         }
         (ke, pe)
     }
+}
+
+/// Linear velocity of link `link_id`'s centre of mass and its angular
+/// velocity, world frame, from the multibody's Jacobian and generalised
+/// velocities (`None` for a multibody without degrees of freedom). The link's
+/// rigid body holds a copy of these from before the last physics step.
+fn link_velocity(mb: &Multibody, link_id: usize) -> Option<(Vector, Vector)> {
+    let qd = mb.generalized_velocity();
+    if qd.is_empty() {
+        return None;
+    }
+    let vel = mb.body_jacobian(link_id) * qd;
+    Some((
+        Vector::new(vel[0], vel[1], vel[2]),
+        Vector::new(vel[3], vel[4], vel[5]),
+    ))
 }
 
 fn add3(a: [f32; 3], b: Vector) -> [f32; 3] {

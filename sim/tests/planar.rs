@@ -29,6 +29,15 @@ fn lifted(height: f64) -> Model {
     m
 }
 
+/// The default settings with one physics step per control step, so that a
+/// test sees every physics step's state.
+fn physics_rate() -> SimConfig {
+    SimConfig {
+        decimation: 1,
+        ..SimConfig::default()
+    }
+}
+
 fn stiff() -> SimConfig {
     SimConfig {
         gain_scale: 5.0,
@@ -249,10 +258,7 @@ fn both_engines_report_the_base_velocity_the_step_ends_with() {
     // reported after a physics step must be the one its positions moved
     // with. rapier's rigid-body copy of a multibody link's velocity is one
     // step old (off by g Δt = 0.049 m/s here), and the policy observed it.
-    let config = SimConfig {
-        decimation: 1,
-        ..SimConfig::default()
-    };
+    let config = physics_rate();
     for engine in [Engine::Rapier, Engine::Planar] {
         let mut e = env_of(lifted(10.0), engine, config.clone(), 0);
         let dt = config.physics_dt;
@@ -329,10 +335,7 @@ fn both_engines_stop_a_joint_at_its_limit_without_passing_it() {
     // engines' limits are speculative (within 0.02 rad); rapier's used to act
     // only once passed (vendor/rapier3d/PDWLAB_PATCH.md), so the knee crossed
     // it on every step it pressed there and was kicked back.
-    let config = SimConfig {
-        decimation: 1,
-        ..SimConfig::default()
-    };
+    let config = physics_rate();
     for engine in [Engine::Rapier, Engine::Planar] {
         let mut e = env_of(lifted(10.0), engine, config.clone(), 0);
         e.set_gravity([0.0, 0.0, 0.0]);
