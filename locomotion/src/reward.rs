@@ -216,6 +216,9 @@ pub struct StepState<'a> {
     pub contact_exempt: &'a [bool],
     /// Foot contact indicators χ (left, right).
     pub feet_contact: [bool; 2],
+    /// Per foot, how long it has been in its current mode (in contact, or
+    /// in the air) [s], for [`feet_air_time`].
+    pub feet_mode_time: [f64; 2],
     /// The step ended the episode in a terminal state.
     pub terminated: bool,
     /// Control period Δt [s].
@@ -380,8 +383,40 @@ pub const PDW_TERMS: [PdwTerm; 3] = [
     },
 ];
 
-/// Number of logged terms: 14 baseline + 3 PDW.
-pub const NUM_TERMS: usize = BASE_TERMS.len() + PDW_TERMS.len();
+/// Number of logged terms: 14 baseline + 3 PDW + the gait term.
+pub const NUM_TERMS: usize = BASE_TERMS.len() + PDW_TERMS.len() + 1;
+
+/// The gait term's name in the training log.
+pub const GAIT_TERM: &str = "feet_air_time";
+
+/// A gait term that is not in the paper, for scales too short for a 3-D
+/// robot to find a gait from r^base alone (the `air_time_reward` scale
+/// key; weight 0, off, at the paper's scale): Isaac Lab's
+/// `feet_air_time_positive_biped`, which its G1 velocity tasks use with
+/// weight 0.75 and threshold 0.4 s.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GaitShaping {
+    /// Its weight w (0: off).
+    pub weight: f64,
+    /// The mode time it saturates at [s].
+    pub threshold: f64,
+}
+
+/// w · min(T, min over feet of 1[single stance] t_mode) · 1[‖c_xy‖ > 0.1]:
+/// in single stance, the shorter of the stance foot's contact time and the
+/// swing foot's air time, capped at T; nothing in double stance or flight,
+/// nor under a translational command in the dead zone (Isaac Lab's
+/// `feet_air_time_positive_biped`). Weighted, before Δt.
+pub fn feet_air_time(s: &StepState, g: &GaitShaping) -> f64 {
+    let single_stance = s.feet_contact[0] != s.feet_contact[1];
+    if g.weight == 0.0 || !single_stance || s.cmd[0].hypot(s.cmd[1]) <= DEAD_ZONE_V {
+        return 0.0;
+    }
+    g.weight
+        * s.feet_mode_time[0]
+            .min(s.feet_mode_time[1])
+            .min(g.threshold)
+}
 
 /// The PDW terms' values r^PW, r^VB, r^air (weighted and × σ, before Δt).
 pub fn pdw_terms(s: &StepState, p: &PdwSettings) -> [f64; 3] {
@@ -434,22 +469,26 @@ fn bilateral_flight(s: &StepState, p: &PdwSettings) -> f64 {
 }
 
 /// One step's reward r_t = Δt Σ w_i f_i, and each term's contribution to it
-/// (weighted, × Δt), baseline terms first, then the three PDW terms.
-pub fn reward(s: &StepState, p: &PdwSettings) -> (f64, [f64; NUM_TERMS]) {
-    combine(s.dt, &base_terms(s), &pdw_terms(s, p))
+/// (weighted, × Δt), baseline terms first, then the three PDW terms, then
+/// the gait term.
+pub fn reward(s: &StepState, p: &PdwSettings, g: &GaitShaping) -> (f64, [f64; NUM_TERMS]) {
+    combine(s.dt, &base_terms(s), &pdw_terms(s, p), feet_air_time(s, g))
 }
 
 /// [`reward`] from terms already evaluated: `base` from [`base_terms`] (raw
-/// f_i) and `pdw` from [`pdw_terms`] (already weighted).
-pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3]) -> (f64, [f64; NUM_TERMS]) {
+/// f_i), `pdw` from [`pdw_terms`] and `gait` from [`feet_air_time`]
+/// (already weighted).
+pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3], gait: f64) -> (f64, [f64; NUM_TERMS]) {
     let mut parts = [0.0; NUM_TERMS];
-    let (base_parts, pdw_parts) = parts.split_at_mut(BASE_TERMS.len());
+    let (base_parts, rest) = parts.split_at_mut(BASE_TERMS.len());
+    let (pdw_parts, gait_part) = rest.split_at_mut(PDW_TERMS.len());
     for ((part, t), f) in base_parts.iter_mut().zip(&BASE_TERMS).zip(base) {
         *part = dt * t.weight * f;
     }
     for (part, v) in pdw_parts.iter_mut().zip(pdw) {
         *part = dt * v;
     }
+    gait_part[0] = dt * gait;
     (parts.iter().sum(), parts)
 }
 
@@ -457,10 +496,11 @@ pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3]) -> (f64, [f64; NUM_TER
 pub fn term_names() -> [&'static str; NUM_TERMS] {
     let mut out = [""; NUM_TERMS];
     let names = BASE_TERMS.iter().map(|t| t.name);
-    for (slot, name) in out
-        .iter_mut()
-        .zip(names.chain(PDW_TERMS.iter().map(|t| t.name)))
-    {
+    for (slot, name) in out.iter_mut().zip(
+        names
+            .chain(PDW_TERMS.iter().map(|t| t.name))
+            .chain(std::iter::once(GAIT_TERM)),
+    ) {
         *slot = name;
     }
     out

@@ -153,6 +153,14 @@ impl RunSpec {
         Ok(self.scale.engine)
     }
 
+    /// The scale's gait term (weight 0, off, unless the scale sets it).
+    pub(crate) fn gait_shaping(&self) -> crate::reward::GaitShaping {
+        crate::reward::GaitShaping {
+            weight: self.scale.air_time_reward,
+            threshold: self.scale.air_time_threshold,
+        }
+    }
+
     /// The reference clips and discriminator settings of an AMP condition
     /// (Table impl_amp, sizes from the scale); None for the others.
     pub fn amp_options(&self, robot: &Robot) -> Result<Option<AmpOptions>> {
@@ -385,6 +393,7 @@ pub fn train(
                 randomization: training_randomization(&spec.scale),
                 engine: spec.engine()?,
                 amp: amp.clone(),
+                gait: spec.gait_shaping(),
             },
         )
     };
@@ -775,6 +784,7 @@ pub(crate) fn evaluation_setup(
             randomization: protocol.randomization(),
             engine: spec.engine()?,
             amp: None,
+            gait: spec.gait_shaping(),
         },
     )?;
     let policy = Policy::load(&rd.checkpoint())?;

@@ -242,6 +242,15 @@ settings! {
         /// Weight of rsl_rl's mirror loss (mean squared difference between
         /// the action in the mirrored state and the mirrored action); 0 off.
         mirror_loss_coef: f64 = 0.0,
+        /// Not in the paper (0, off): the weight of a gait term added to
+        /// r^base in every condition, Isaac Lab's
+        /// `feet_air_time_positive_biped` (`reward::feet_air_time`: in
+        /// single stance, the shorter of the two feet's times in their
+        /// mode, capped at `air_time_threshold`, under a translational
+        /// command; Isaac Lab's G1 velocity task weights it 0.75).
+        air_time_reward: f64 = 0.0,
+        /// The cap of that term [s] (Isaac Lab's G1: 0.4).
+        air_time_threshold: f64 = 0.4,
         /// Train every condition with this architecture instead of its own
         /// ("" keeps the condition's).
         policy_override: PolicyOverride = PolicyOverride::Keep,
@@ -570,6 +579,18 @@ impl Scale {
             return Err(bad(
                 "desired_kl",
                 format!("must be positive, got {}", self.desired_kl),
+            ));
+        }
+        if !(self.air_time_reward >= 0.0 && self.air_time_reward.is_finite()) {
+            return Err(bad(
+                "air_time_reward",
+                format!("must be zero or positive, got {}", self.air_time_reward),
+            ));
+        }
+        if !(self.air_time_threshold > 0.0 && self.air_time_threshold.is_finite()) {
+            return Err(bad(
+                "air_time_threshold",
+                format!("must be positive, got {}", self.air_time_threshold),
             ));
         }
         if !(self.init_noise_std > 0.0 && self.init_noise_std.is_finite()) {

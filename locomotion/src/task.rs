@@ -81,6 +81,9 @@ pub struct TaskOptions {
     /// training an AMP condition (None in evaluation, which has no style
     /// reward).
     pub amp: Option<AmpOptions>,
+    /// The gait term that is not in the paper (the `air_time_reward` and
+    /// `air_time_threshold` scale keys; weight 0 at the paper's scale).
+    pub gait: reward::GaitShaping,
 }
 
 /// What an AMP condition trains with (Sec. III-E, Table impl_amp).
@@ -119,6 +122,9 @@ struct EnvState {
     action: Vec<f32>,
     action_prev: Vec<f32>,
     qd_prev: Vec<f32>,
+    /// Per foot: in contact at the last step, and for how long it has
+    /// been in that mode [s] (Isaac Lab's current contact and air times).
+    feet_mode: [(bool, f64); 2],
     episode: Episode,
     rng: ChaCha8Rng,
     /// The last step's reward terms and reward, for recordings.
@@ -291,6 +297,7 @@ impl LocomotionEnv {
                     action: vec![0.0; nj],
                     action_prev: vec![0.0; nj],
                     qd_prev: vec![0.0; nj],
+                    feet_mode: [(false, 0.0); 2],
                     episode: Episode::default(),
                     rng,
                     last_terms: [0.0; NUM_TERMS],
@@ -537,6 +544,7 @@ impl LocomotionEnv {
         e.action.fill(0.0);
         e.action_prev.fill(0.0);
         e.qd_prev.copy_from_slice(&qd);
+        e.feet_mode = [(false, 0.0); 2];
         e.episode.restart(target, xy);
         let (o, c) = self.observation(i);
         self.actor.reset(i, &o);
@@ -750,6 +758,17 @@ impl LocomotionEnv {
                 .iter()
                 .map(|f| ((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) as f64).sqrt()),
         );
+        // Each foot's time in its mode, the step included; a change of mode
+        // starts the count again (so a fresh episode's feet count from 0).
+        let feet = [frame.foot_contact[0], frame.foot_contact[1]];
+        let e = &mut self.envs[i];
+        for (m, c) in e.feet_mode.iter_mut().zip(feet) {
+            *m = if m.0 == c {
+                (c, m.1 + self.dt)
+            } else {
+                (c, self.dt)
+            };
+        }
         let e = &self.envs[i];
         let state = StepState {
             cmd: e.cmd.current,
@@ -768,12 +787,14 @@ impl LocomotionEnv {
             groups: &self.groups,
             body_force: &self.scratch_force,
             contact_exempt: &self.contact_exempt,
-            feet_contact: [frame.foot_contact[0], frame.foot_contact[1]],
+            feet_contact: feet,
+            feet_mode_time: [e.feet_mode[0].1, e.feet_mode[1].1],
             terminated: fell,
             dt: self.dt,
         };
         let base = reward::base_terms(&state);
-        let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, pdw));
+        let gait = reward::feet_air_time(&state, &self.opts.gait);
+        let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, pdw), gait);
         for (s, p) in self.term_sums.iter_mut().zip(&parts) {
             *s += p;
         }

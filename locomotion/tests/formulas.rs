@@ -196,6 +196,7 @@ fn state<'a>(f: &'a Fixture, cmd: [f64; 3]) -> StepState<'a> {
         body_force: &f.force,
         contact_exempt: &f.exempt,
         feet_contact: [true, false],
+        feet_mode_time: [0.3, 0.12],
         terminated: false,
         dt: 0.02,
     }
@@ -245,7 +246,7 @@ fn the_reward_is_dt_times_the_weighted_sum() {
     let f = fixture();
     let s = state(&f, [1.0, 0.0, 0.3]);
     let t = base_terms(&s);
-    let (r, parts) = reward(&s, &PdwSettings::default());
+    let (r, parts) = reward(&s, &PdwSettings::default(), &GaitShaping::default());
     let want: f64 = BASE_TERMS
         .iter()
         .zip(&t)
@@ -255,6 +256,11 @@ fn the_reward_is_dt_times_the_weighted_sum() {
     assert!(close(parts[0], 0.02 * t[0], 1e-12));
     assert!(close(parts[9], 0.02 * -2e-5 * 25.0, 1e-15));
     assert_eq!(term_names()[16], "bilateral_flight");
+    assert_eq!(term_names()[17], "feet_air_time");
+    assert_eq!(
+        parts[17], 0.0,
+        "the gait term is off unless a scale sets it"
+    );
     // The tracking kernel the walking criterion reads is term 1, by name.
     assert_eq!(BASE_TERMS[LIN_VEL_TRACKING].name, "lin_vel_tracking");
     assert_eq!(t[LIN_VEL_TRACKING], (BASE_TERMS[0].f)(&s));
@@ -425,4 +431,35 @@ fn direction_bins_of_the_omni_protocol_reproduce_the_papers_proportions() {
             "{bin}: {got:.0} per 2000, paper {paper}"
         );
     }
+}
+
+/// Isaac Lab's `feet_air_time_positive_biped`: in single stance the shorter
+/// of the two mode times, capped; nothing in double stance or flight, nor
+/// under a command in the translational dead zone; × Δt in the reward.
+#[test]
+fn the_gait_term_rewards_single_stance_up_to_its_cap() {
+    let f = fixture();
+    let g = GaitShaping {
+        weight: 0.75,
+        threshold: 0.4,
+    };
+    // Left in stance for 0.3 s, right swinging for 0.12 s: min 0.12.
+    let s = state(&f, [1.0, 0.0, 0.3]);
+    assert!(close(feet_air_time(&s, &g), 0.75 * 0.12, 1e-12));
+    let (_, parts) = reward(&s, &PdwSettings::default(), &g);
+    assert!(close(parts[17], 0.02 * 0.75 * 0.12, 1e-15));
+    // Both mode times past the cap: the cap.
+    let mut long = state(&f, [0.0, -0.5, 0.0]);
+    long.feet_mode_time = [0.9, 0.6];
+    assert!(close(feet_air_time(&long, &g), 0.75 * 0.4, 1e-12));
+    // Double stance, flight, a stand or spin command, weight 0: nothing.
+    let mut double = state(&f, [1.0, 0.0, 0.0]);
+    double.feet_contact = [true, true];
+    let mut flight = state(&f, [1.0, 0.0, 0.0]);
+    flight.feet_contact = [false, false];
+    let spin = state(&f, [0.05, 0.05, 0.5]);
+    for s in [&double, &flight, &spin] {
+        assert_eq!(feet_air_time(s, &g), 0.0);
+    }
+    assert_eq!(feet_air_time(&s, &GaitShaping::default()), 0.0);
 }

@@ -25,6 +25,7 @@ fn opts(envs: usize, fixed: Option<[f64; 3]>) -> TaskOptions {
         randomization: Randomization::none(),
         engine: Engine::Auto,
         amp: None,
+        gait: locomotion::reward::GaitShaping::default(),
     }
 }
 
@@ -486,7 +487,8 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     ] {
         assert!(first.get(key).is_some(), "log lacks {key}");
     }
-    assert_eq!(first["terms"].as_object().unwrap().len(), 17);
+    // 14 of r^base, 3 PDW terms and the gait term.
+    assert_eq!(first["terms"].as_object().unwrap().len(), 18);
     // Another seed, another run.
     run::train(&smoke_spec(43, &[]), &c, 1, |_, _| {}, &|| false).unwrap();
     assert_ne!(log_values(&c), la);
@@ -1010,4 +1012,62 @@ fn a_rollout_recording_holds_what_the_simulator_and_the_reward_had() {
         ("fixed_speed", 1.0)
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The gait term (`air_time_reward`) on the simulated 3-D G1: a leg lifted
+/// puts the robot in single stance, and each step's term is Δt w ·
+/// min(cap, the two feet's times in their mode) as counted from the
+/// contacts the simulator reported since the episode began, 0 otherwise.
+#[test]
+fn the_gait_term_counts_each_feet_mode_from_the_simulators_contacts() {
+    let robot = Robot::by_name("g1_12dof").unwrap();
+    let gait = locomotion::reward::GaitShaping {
+        weight: 0.75,
+        threshold: 0.4,
+    };
+    let options = TaskOptions {
+        gait,
+        ..opts(1, Some([1.0, 0.0, 0.0]))
+    };
+    let mut env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
+    let gait_term = locomotion::reward::term_names()
+        .iter()
+        .position(|n| *n == locomotion::reward::GAIT_TERM)
+        .unwrap();
+    // Left hip flexed by 0.5 rad and knee by 1 rad (action scale 0.25).
+    let mut a = vec![0.0f32; env.action_dim()];
+    a[0] = -2.0;
+    a[3] = 4.0;
+    let dt = 0.02;
+    let mut mode = [(true, 0.0f64); 2];
+    let mut single = 0;
+    for step in 0..30 {
+        let out = env.step(&a).unwrap();
+        if out.ended()[0] {
+            break;
+        }
+        let contact = env.sim().env(0).frame().foot_contact.clone();
+        for (m, c) in mode.iter_mut().zip(&contact) {
+            *m = if step > 0 && m.0 == *c {
+                (*c, m.1 + dt)
+            } else {
+                (*c, dt)
+            };
+        }
+        let want = if contact[0] != contact[1] {
+            single += 1;
+            dt * 0.75 * mode[0].1.min(mode[1].1).min(0.4)
+        } else {
+            0.0
+        };
+        let got = env.last_reward(0).0[gait_term];
+        assert!(
+            (got - want).abs() < 1e-9,
+            "step {step}: {got} against {want}"
+        );
+    }
+    assert!(
+        single >= 5,
+        "the lifted leg gave {single} steps of single stance"
+    );
 }

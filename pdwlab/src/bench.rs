@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use sim::{Batch, Engine, Randomization, SimConfig};
 
@@ -38,16 +38,7 @@ pub fn sim(
     engine: &str,
     json: bool,
 ) -> Result<()> {
-    if seconds.is_nan() || seconds <= 0.0 {
-        bail!("--seconds must be positive, got {seconds}");
-    }
-    let engine: Engine = engine.parse()?;
-    let robot_desc = crate::robot_cmd::load_robot(robot)?;
-    let config = SimConfig {
-        gain_scale: STANDING_GAIN_SCALE,
-        engine,
-        ..SimConfig::default()
-    };
+    let (robot_desc, config) = standing_setup(robot, seconds, engine)?;
     let decimation = config.decimation;
     let solver_iterations = config.solver_iterations;
     let mut batch = Batch::new(&robot_desc, config, Randomization::none(), envs, 0, threads)?;
@@ -59,21 +50,14 @@ pub fn sim(
         batch.step(&targets)?;
     }
     let windows = if control_steps.is_some() { 1 } else { 5usize };
-    let window = seconds / windows as f64;
-    let mut rates = Vec::with_capacity(windows);
-    for _ in 0..windows {
-        let start = Instant::now();
-        let mut done = 0usize;
-        while match control_steps {
-            Some(n) => done < n,
-            None => start.elapsed().as_secs_f64() < window,
-        } {
-            batch.step(&targets)?;
-            done += 1;
-        }
-        let physics = (done * decimation * envs) as f64;
-        rates.push(physics / start.elapsed().as_secs_f64());
-    }
+    let mut rates = standing_rates(
+        &mut batch,
+        &targets,
+        seconds,
+        windows,
+        control_steps,
+        decimation,
+    )?;
     let median = median(&mut rates);
     let fell = batch.frames().filter(|f| f.base_pos[2] < 0.5).count();
     if fell > 0 {
@@ -95,6 +79,190 @@ pub fn sim(
         println!(
             "{} ({} engine): {} envs on {} threads: {:.0} physics steps/s ({:.0} per thread), median of {} windows",
             out.robot, engine, envs, threads, median, out.physics_steps_per_s_per_thread, windows
+        );
+    }
+    Ok(())
+}
+
+/// The robot and simulator settings of the standing benchmarks (gains × 5),
+/// `seconds` checked.
+fn standing_setup(robot: &str, seconds: f64, engine: &str) -> Result<(sim::Robot, SimConfig)> {
+    if seconds.is_nan() || seconds <= 0.0 {
+        bail!("--seconds must be positive, got {seconds}");
+    }
+    let engine: Engine = engine.parse()?;
+    let robot = crate::robot_cmd::load_robot(robot)?;
+    let config = SimConfig {
+        gain_scale: STANDING_GAIN_SCALE,
+        engine,
+        ..SimConfig::default()
+    };
+    Ok((robot, config))
+}
+
+/// Physics steps per second of `batch` holding `targets`, one rate per
+/// window of `seconds / windows` (or one window of exactly `control_steps`).
+fn standing_rates(
+    batch: &mut Batch,
+    targets: &[f32],
+    seconds: f64,
+    windows: usize,
+    control_steps: Option<usize>,
+    decimation: usize,
+) -> Result<Vec<f64>> {
+    let physics_per_control = decimation * batch.len();
+    let window = seconds / windows as f64;
+    let mut rates = Vec::with_capacity(windows);
+    for _ in 0..windows {
+        let start = Instant::now();
+        let mut done = 0usize;
+        while match control_steps {
+            Some(n) => done < n,
+            None => start.elapsed().as_secs_f64() < window,
+        } {
+            batch.step(targets)?;
+            done += 1;
+        }
+        rates.push((done * physics_per_control) as f64 / start.elapsed().as_secs_f64());
+    }
+    Ok(rates)
+}
+
+/// MuJoCo's side of the comparison, written beside the exported model when
+/// the benchmark runs (so the binary does not depend on a checkout).
+const MUJOCO_SCRIPT: &str = include_str!("../../tools/mujoco/bench_standing.py");
+
+/// Rounds of the interleaved comparison: pdwlab's engine, then MuJoCo,
+/// `seconds` each, so that a machine's drift falls on both sides.
+const MUJOCO_ROUNDS: usize = 3;
+
+#[derive(Serialize)]
+struct MujocoBench {
+    robot: String,
+    engine: &'static str,
+    /// pdwlab's physics steps/s per round (each the median of 5 windows).
+    pdwlab_steps_per_s: Vec<f64>,
+    /// MuJoCo's, likewise.
+    mujoco_steps_per_s: Vec<f64>,
+    /// The median over rounds of pdwlab ÷ MuJoCo within a round.
+    ratio: f64,
+    mujoco_version: String,
+    /// MuJoCo's root height at the end of its last round [m].
+    mujoco_base_height: Option<f64>,
+}
+
+/// A directory removed when dropped, whichever way the benchmark ends.
+struct ScratchDir(std::path::PathBuf);
+
+impl ScratchDir {
+    fn create(path: std::path::PathBuf) -> Result<Self> {
+        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(ScratchDir(path))
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[derive(serde::Deserialize)]
+struct MujocoReport {
+    physics_steps_per_s: f64,
+    base_height: Option<f64>,
+    mujoco: String,
+}
+
+/// `bench sim --mujoco PYTHON`: `robot` standing under PD (gains × 5) in
+/// pdwlab's engine and in MuJoCo on the model `pdwlab robot mjcf` writes,
+/// one environment on one thread each, interleaved; prints both rates and
+/// their ratio (issue 20: rapier ≥ 1.0× MuJoCo on g1_29dof).
+pub fn sim_against_mujoco(
+    robot: &str,
+    seconds: f64,
+    engine: &str,
+    python: &std::path::Path,
+    json: bool,
+) -> Result<()> {
+    let (robot_desc, config) = standing_setup(robot, seconds, engine)?;
+    let model = sim::Model::resolve(&robot_desc)?;
+    let dir = ScratchDir::create(
+        std::env::temp_dir().join(format!("pdwlab-mujoco-{}", std::process::id())),
+    )?;
+    let (xml, script) = (dir.0.join("model.xml"), dir.0.join("bench_standing.py"));
+    std::fs::write(&xml, sim::mjcf::to_mjcf(&model, &config))?;
+    std::fs::write(&script, MUJOCO_SCRIPT)?;
+
+    let decimation = config.decimation;
+    let mut batch = Batch::new(&robot_desc, config, Randomization::none(), 1, 0, 1)?;
+    let engine = batch.env(0).engine().name();
+    let targets = batch.model().default_targets();
+    for _ in 0..10 {
+        batch.step(&targets)?;
+    }
+    let (mut ours, mut theirs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    let mut last = None;
+    for _ in 0..MUJOCO_ROUNDS {
+        let ours_round = median(&mut standing_rates(
+            &mut batch, &targets, seconds, 5, None, decimation,
+        )?);
+        let out = std::process::Command::new(python)
+            .arg(&script)
+            .arg(&xml)
+            .args(["--seconds", &seconds.to_string()])
+            .output()
+            .with_context(|| format!("running {} {}", python.display(), script.display()))?;
+        if !out.status.success() {
+            bail!(
+                "MuJoCo's side failed ({}): {}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let report: MujocoReport = serde_json::from_slice(&out.stdout).with_context(|| {
+            format!(
+                "reading MuJoCo's report {:?}",
+                String::from_utf8_lossy(&out.stdout)
+            )
+        })?;
+        ours.push(ours_round);
+        theirs.push(report.physics_steps_per_s);
+        ratios.push(ours_round / report.physics_steps_per_s);
+        last = Some(report);
+    }
+    let last = last.context("no round ran")?;
+    if batch.frames().any(|f| f.base_pos[2] < 0.5) || last.base_height.is_some_and(|h| h < 0.5) {
+        tracing::warn!("a robot fell during the benchmark: the rates are not of standing");
+    }
+    let out = MujocoBench {
+        robot: robot.to_owned(),
+        engine,
+        pdwlab_steps_per_s: ours,
+        mujoco_steps_per_s: theirs,
+        ratio: median(&mut ratios),
+        mujoco_version: last.mujoco,
+        mujoco_base_height: last.base_height,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        let fmt = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.0}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        println!(
+            "{} standing, one environment on one thread, {} rounds of {seconds} s interleaved: {} engine {} physics steps/s, MuJoCo {} {}; {} / MuJoCo = {:.2}× (median of the rounds' ratios)",
+            out.robot,
+            MUJOCO_ROUNDS,
+            engine,
+            fmt(&out.pdwlab_steps_per_s),
+            out.mujoco_version,
+            fmt(&out.mujoco_steps_per_s),
+            engine,
+            out.ratio
         );
     }
     Ok(())

@@ -357,6 +357,13 @@ enum BenchCommand {
         /// plane, rapier otherwise), rapier or planar.
         #[arg(long, default_value = "auto")]
         engine: String,
+        /// Also step the same robot in MuJoCo, interleaved with pdwlab's
+        /// engine (three rounds of `--seconds` each), and print the ratio:
+        /// the Python interpreter to run `tools/mujoco/bench_standing.py`
+        /// with (one that has `pip install mujoco`). One environment, one
+        /// thread, as MuJoCo's side runs.
+        #[arg(long, value_name = "PYTHON")]
+        mujoco: Option<PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -662,6 +669,20 @@ enum RobotCommand {
         /// A built-in robot name (g1_29dof, g1_12dof, g1_sagittal) or a TOML file.
         robot: String,
     },
+    /// Write the robot as the simulator resolves it (welded bodies, actuated
+    /// hinges, primitive colliders, the description's contact pairs, the PD
+    /// law as position actuators, the default pose as keyframe `home`) as a
+    /// MuJoCo model, for measuring rapier against MuJoCo on the same robot.
+    Mjcf {
+        /// A built-in robot name (g1_29dof, g1_12dof, g1_sagittal) or a TOML file.
+        robot: String,
+        /// Multiplies every Kp and Kd (`bench sim` stands the G1 at 5).
+        #[arg(long, default_value_t = 1.0)]
+        gain_scale: f32,
+        /// Write here instead of standard output.
+        #[arg(long, short)]
+        output: Option<PathBuf>,
+    },
 }
 
 /// Runs `f` on a rayon pool of `threads` threads (candle's matrix products
@@ -753,8 +774,12 @@ fn main() -> Result<()> {
                 seconds,
                 control_steps,
                 engine,
+                mujoco,
                 json,
-            } => bench::sim(&robot, envs, threads, seconds, control_steps, &engine, json),
+            } => match mujoco {
+                Some(python) => bench::sim_against_mujoco(&robot, seconds, &engine, &python, json),
+                None => bench::sim(&robot, envs, threads, seconds, control_steps, &engine, json),
+            },
             BenchCommand::Engines {
                 run,
                 speed,
@@ -936,6 +961,11 @@ fn main() -> Result<()> {
         Command::Robot { command } => match command {
             RobotCommand::Import { file, name, output } => robot_cmd::import(&file, name, output),
             RobotCommand::Show { robot } => robot_cmd::show(&robot),
+            RobotCommand::Mjcf {
+                robot,
+                gain_scale,
+                output,
+            } => robot_cmd::mjcf(&robot, gain_scale, output),
         },
         Command::Up {
             data,

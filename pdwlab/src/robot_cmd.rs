@@ -1,4 +1,4 @@
-//! `pdwlab robot import|show`.
+//! `pdwlab robot import|show|mjcf`.
 
 use std::path::{Path, PathBuf};
 
@@ -101,5 +101,25 @@ pub fn show(robot: &str) -> Result<()> {
         }
     );
     println!("feet: {}", d.feet.join(", "));
+    Ok(())
+}
+
+pub fn mjcf(robot: &str, gain_scale: f32, output: Option<PathBuf>) -> Result<()> {
+    if !(gain_scale.is_finite() && gain_scale > 0.0) {
+        anyhow::bail!("--gain-scale must be positive, got {gain_scale}");
+    }
+    let robot = load_robot(robot)?;
+    let model = sim::Model::resolve(&robot)?;
+    let config = sim::SimConfig {
+        gain_scale,
+        ..sim::SimConfig::default()
+    };
+    let doc = sim::mjcf::to_mjcf(&model, &config);
+    match output {
+        Some(out) => {
+            std::fs::write(&out, doc).with_context(|| format!("writing {}", out.display()))?
+        }
+        None => print!("{doc}"),
+    }
     Ok(())
 }

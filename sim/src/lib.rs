@@ -18,6 +18,7 @@ pub use error::SimError;
 pub use robot::{Robot, RobotDescription, RootMode};
 pub mod batch;
 pub mod env;
+pub mod mjcf;
 pub mod model;
 mod planar;
 mod rapier_world;
