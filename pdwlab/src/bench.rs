@@ -38,28 +38,16 @@ pub fn sim(
     engine: &str,
     json: bool,
 ) -> Result<()> {
-    let (robot_desc, config) = standing_setup(robot, seconds, engine)?;
-    let decimation = config.decimation;
-    let solver_iterations = config.solver_iterations;
-    let mut batch = Batch::new(&robot_desc, config, Randomization::none(), envs, 0, threads)?;
-    let engine = batch.env(0).engine().name();
-    let home = batch.model().default_targets();
-    let targets: Vec<f32> = (0..envs).flat_map(|_| home.iter().copied()).collect();
-    // Warm-up: let the robot settle onto its feet.
-    for _ in 0..10 {
-        batch.step(&targets)?;
-    }
+    let mut standing = Standing::new(robot, seconds, engine, envs, threads)?;
+    let engine = standing.batch.env(0).engine().name();
     let windows = if control_steps.is_some() { 1 } else { 5usize };
-    let mut rates = standing_rates(
-        &mut batch,
-        &targets,
-        seconds,
-        windows,
-        control_steps,
-        decimation,
-    )?;
+    let mut rates = standing.rates(seconds, windows, control_steps)?;
     let median = median(&mut rates);
-    let fell = batch.frames().filter(|f| f.base_pos[2] < 0.5).count();
+    let fell = standing
+        .batch
+        .frames()
+        .filter(|f| f.base_pos[2] < 0.5)
+        .count();
     if fell > 0 {
         tracing::warn!("{fell} of {envs} environments fell during the benchmark");
     }
@@ -70,7 +58,7 @@ pub fn sim(
         physics_steps_per_s: median,
         physics_steps_per_s_per_thread: median / threads as f64,
         repeats: windows,
-        solver_iterations,
+        solver_iterations: standing.config.solver_iterations,
         engine,
     };
     if json {
@@ -84,48 +72,72 @@ pub fn sim(
     Ok(())
 }
 
-/// The robot and simulator settings of the standing benchmarks (gains × 5),
-/// `seconds` checked.
-fn standing_setup(robot: &str, seconds: f64, engine: &str) -> Result<(sim::Robot, SimConfig)> {
-    if seconds.is_nan() || seconds <= 0.0 {
-        bail!("--seconds must be positive, got {seconds}");
-    }
-    let engine: Engine = engine.parse()?;
-    let robot = crate::robot_cmd::load_robot(robot)?;
-    let config = SimConfig {
-        gain_scale: STANDING_GAIN_SCALE,
-        engine,
-        ..SimConfig::default()
-    };
-    Ok((robot, config))
+/// The standing benchmarks' robot: `envs` environments holding the home
+/// pose under PD with the standing test's gains (× 5), settled onto their
+/// feet.
+struct Standing {
+    config: SimConfig,
+    batch: Batch,
+    targets: Vec<f32>,
 }
 
-/// Physics steps per second of `batch` holding `targets`, one rate per
-/// window of `seconds / windows` (or one window of exactly `control_steps`).
-fn standing_rates(
-    batch: &mut Batch,
-    targets: &[f32],
-    seconds: f64,
-    windows: usize,
-    control_steps: Option<usize>,
-    decimation: usize,
-) -> Result<Vec<f64>> {
-    let physics_per_control = decimation * batch.len();
-    let window = seconds / windows as f64;
-    let mut rates = Vec::with_capacity(windows);
-    for _ in 0..windows {
-        let start = Instant::now();
-        let mut done = 0usize;
-        while match control_steps {
-            Some(n) => done < n,
-            None => start.elapsed().as_secs_f64() < window,
-        } {
-            batch.step(targets)?;
-            done += 1;
+impl Standing {
+    fn new(robot: &str, seconds: f64, engine: &str, envs: usize, threads: usize) -> Result<Self> {
+        if seconds.is_nan() || seconds <= 0.0 {
+            bail!("--seconds must be positive, got {seconds}");
         }
-        rates.push((done * physics_per_control) as f64 / start.elapsed().as_secs_f64());
+        let robot = crate::robot_cmd::load_robot(robot)?;
+        let config = SimConfig {
+            gain_scale: STANDING_GAIN_SCALE,
+            engine: engine.parse()?,
+            ..SimConfig::default()
+        };
+        let mut batch = Batch::new(
+            &robot,
+            config.clone(),
+            Randomization::none(),
+            envs,
+            0,
+            threads,
+        )?;
+        let home = batch.model().default_targets();
+        let targets: Vec<f32> = (0..envs).flat_map(|_| home.iter().copied()).collect();
+        // Warm-up: let the robot settle onto its feet.
+        for _ in 0..10 {
+            batch.step(&targets)?;
+        }
+        Ok(Standing {
+            config,
+            batch,
+            targets,
+        })
     }
-    Ok(rates)
+
+    /// Physics steps per second, one rate per window of `seconds /
+    /// windows` (or one window of exactly `control_steps`).
+    fn rates(
+        &mut self,
+        seconds: f64,
+        windows: usize,
+        control_steps: Option<usize>,
+    ) -> Result<Vec<f64>> {
+        let physics_per_control = self.config.decimation * self.batch.len();
+        let window = seconds / windows as f64;
+        let mut rates = Vec::with_capacity(windows);
+        for _ in 0..windows {
+            let start = Instant::now();
+            let mut done = 0usize;
+            while match control_steps {
+                Some(n) => done < n,
+                None => start.elapsed().as_secs_f64() < window,
+            } {
+                self.batch.step(&self.targets)?;
+                done += 1;
+            }
+            rates.push((done * physics_per_control) as f64 / start.elapsed().as_secs_f64());
+        }
+        Ok(rates)
+    }
 }
 
 /// MuJoCo's side of the comparison, written beside the exported model when
@@ -185,28 +197,20 @@ pub fn sim_against_mujoco(
     python: &std::path::Path,
     json: bool,
 ) -> Result<()> {
-    let (robot_desc, config) = standing_setup(robot, seconds, engine)?;
-    let model = sim::Model::resolve(&robot_desc)?;
+    let mut standing = Standing::new(robot, seconds, engine, 1, 1)?;
+    let engine = standing.batch.env(0).engine().name();
     let dir = ScratchDir::create(
         std::env::temp_dir().join(format!("pdwlab-mujoco-{}", std::process::id())),
     )?;
     let (xml, script) = (dir.0.join("model.xml"), dir.0.join("bench_standing.py"));
-    std::fs::write(&xml, sim::mjcf::to_mjcf(&model, &config))?;
+    let mjcf = sim::mjcf::to_mjcf(standing.batch.model(), &standing.config);
+    std::fs::write(&xml, mjcf)?;
     std::fs::write(&script, MUJOCO_SCRIPT)?;
 
-    let decimation = config.decimation;
-    let mut batch = Batch::new(&robot_desc, config, Randomization::none(), 1, 0, 1)?;
-    let engine = batch.env(0).engine().name();
-    let targets = batch.model().default_targets();
-    for _ in 0..10 {
-        batch.step(&targets)?;
-    }
     let (mut ours, mut theirs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..MUJOCO_ROUNDS {
-        let ours_round = median(&mut standing_rates(
-            &mut batch, &targets, seconds, 5, None, decimation,
-        )?);
+        let ours_round = median(&mut standing.rates(seconds, 5, None)?);
         let out = std::process::Command::new(python)
             .arg(&script)
             .arg(&xml)
@@ -232,7 +236,9 @@ pub fn sim_against_mujoco(
         last = Some(report);
     }
     let last = last.context("no round ran")?;
-    if batch.frames().any(|f| f.base_pos[2] < 0.5) || last.base_height.is_some_and(|h| h < 0.5) {
+    if standing.batch.frames().any(|f| f.base_pos[2] < 0.5)
+        || last.base_height.is_some_and(|h| h < 0.5)
+    {
         tracing::warn!("a robot fell during the benchmark: the rates are not of standing");
     }
     let out = MujocoBench {

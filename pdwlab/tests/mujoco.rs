@@ -66,19 +66,16 @@ fn exported_g1s_stand_in_mujoco_where_rapier_stands_them() {
     let dir = temp_dir("mujoco");
     for name in ["g1_29dof", "g1_12dof"] {
         let xml = dir.join(format!("{name}.xml"));
-        let out = Command::new(BIN)
-            .args(["robot", "mjcf", name, "--gain-scale", "5", "-o"])
-            .arg(&xml)
-            .output()
-            .expect("pdwlab runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
         let xml = xml.to_str().unwrap();
+        let (ok, _, stderr) = pdwlab_logged(
+            &["robot", "mjcf", name, "--gain-scale", "5", "-o", xml],
+            "warn",
+        );
+        assert!(ok, "{stderr}");
         let seconds = 1.0;
-        let got: Value = serde_json::from_str(python(&["-c", SETTLE, xml, "1.0"]).trim()).unwrap();
+        let got: Value =
+            serde_json::from_str(python(&["-c", SETTLE, xml, &seconds.to_string()]).trim())
+                .unwrap();
 
         // rapier, the same robot, gains and pose, one second.
         let robot = Robot::by_name(name).unwrap();

@@ -16,17 +16,12 @@ use std::fmt::Write;
 
 use crate::env::{G, SimConfig};
 use crate::math::{M3, Transform};
-use crate::model::Model;
+use crate::model::{ActuatorModel, Model};
 use crate::robot::{RootMode, Shape};
 
 /// The MJCF document of `model` under `config` (its step and gain scale).
 pub fn to_mjcf(model: &Model, config: &SimConfig) -> String {
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); model.bodies.len()];
-    for (i, b) in model.bodies.iter().enumerate() {
-        if let Some(p) = b.parent {
-            children[p].push(i);
-        }
-    }
+    let tree = Tree::of(model);
     let mut doc = String::new();
     let w = &mut doc;
     // `write!` into a String cannot fail; the results are ignored below.
@@ -42,11 +37,7 @@ pub fn to_mjcf(model: &Model, config: &SimConfig) -> String {
         w,
         "    <geom name=\"floor\" type=\"plane\" size=\"0 0 1\" contype=\"0\" conaffinity=\"0\"/>"
     );
-    let root = Transform {
-        pos: [0.0, 0.0, model.base_height],
-        ..Transform::IDENTITY
-    };
-    write_body(w, model, &children, 0, &root, 2);
+    tree.write_body(w, 0, 2);
     let _ = writeln!(w, "  </worldbody>");
 
     // Exactly the description's pairs: the floor with each floor collider
@@ -109,12 +100,59 @@ pub fn to_mjcf(model: &Model, config: &SimConfig) -> String {
     doc
 }
 
-/// Body `bi` at `frame` (in its parent's frame), its joint, inertial and
-/// colliders, then its children.
-fn write_body(
+/// The body tree of a model: each body's children and the actuated joint
+/// that carries it (None for the root).
+struct Tree<'a> {
+    model: &'a Model,
+    children: Vec<Vec<usize>>,
+    joint_of: Vec<Option<&'a ActuatorModel>>,
+}
+
+impl<'a> Tree<'a> {
+    fn of(model: &'a Model) -> Self {
+        let n = model.bodies.len();
+        let mut children = vec![Vec::new(); n];
+        for (i, b) in model.bodies.iter().enumerate() {
+            if let Some(p) = b.parent {
+                children[p].push(i);
+            }
+        }
+        let mut joint_of = vec![None; n];
+        for a in &model.actuators {
+            joint_of[a.child_body] = Some(a);
+        }
+        Tree {
+            model,
+            children,
+            joint_of,
+        }
+    }
+
+    /// Body `bi` in its parent's frame (the root at the default base
+    /// height), its joint, inertial and colliders, then its children.
+    fn write_body(&self, w: &mut String, bi: usize, depth: usize) {
+        let model = self.model;
+        let frame = match self.joint_of[bi] {
+            Some(a) => a.frame_in_parent,
+            None => Transform {
+                pos: [0.0, 0.0, model.base_height],
+                ..Transform::IDENTITY
+            },
+        };
+        open_body(w, model, self.joint_of[bi], bi, &frame, depth);
+        for &c in &self.children[bi] {
+            self.write_body(w, c, depth + 1);
+        }
+        let _ = writeln!(w, "{}</body>", "  ".repeat(depth));
+    }
+}
+
+/// Body `bi`'s opening tag at `frame`, its joint `joint`, inertial and
+/// colliders (its children and closing tag are [`Tree::write_body`]'s).
+fn open_body(
     w: &mut String,
     model: &Model,
-    children: &[Vec<usize>],
+    joint: Option<&ActuatorModel>,
     bi: usize,
     frame: &Transform,
     depth: usize,
@@ -150,7 +188,7 @@ fn write_body(
             RootMode::Fixed => {}
         }
     }
-    if let Some(a) = model.actuators.iter().find(|a| a.child_body == bi) {
+    if let Some(a) = joint {
         let _ = writeln!(
             w,
             "{pad}  <joint name=\"{}\" type=\"hinge\" axis=\"{}\" range=\"{} {}\" armature=\"{}\"/>",
@@ -199,16 +237,6 @@ fn write_body(
             esc(name)
         );
     }
-    for &c in &children[bi] {
-        let frame = model
-            .actuators
-            .iter()
-            .find(|a| a.child_body == c)
-            .map(|a| a.frame_in_parent)
-            .unwrap_or(Transform::IDENTITY);
-        write_body(w, model, children, c, &frame, depth + 1);
-    }
-    let _ = writeln!(w, "{pad}</body>");
 }
 
 fn join(xs: &[f64]) -> String {
