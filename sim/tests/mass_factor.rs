@@ -86,3 +86,41 @@ fn matrices_that_are_not_positive_definite_take_lu() {
     let mut x = DMatrix::from_row_slice(2, 1, &[1.0f32, 1.0]);
     assert!(!f.solve_mut(&mut x));
 }
+
+#[test]
+fn columns_solved_together_are_bit_for_bit_columns_solved_alone() {
+    // PDWLAB_PATCH.md item 14: the factor interleaves up to eight columns
+    // of a right-hand side (a link's six spatial Jacobian rows at once),
+    // and each must come out exactly as a solve of that column on its own,
+    // or the simulation would change with how many rows it solves at once.
+    // Eleven columns: a group of eight and one of three.
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for n in [1, 3, 4, 5, 12, 18, 35, 37, 64, 70] {
+        let m = spd(n, &mut rng);
+        let mut f = MassMatrixFactor::default();
+        f.refactor(&m, n);
+        let b = DMatrix::from_fn(n, 11, |_, _| rng.random_range(-1.0f32..1.0));
+        let mut together = b.clone();
+        assert!(f.solve_mut(&mut together));
+        for c in 0..b.ncols() {
+            let mut alone = b.column(c).into_owned();
+            assert!(f.solve_mut(&mut alone));
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(together.column(c).as_slice()),
+                bits(alone.as_slice()),
+                "n = {n}, column {c}"
+            );
+        }
+        assert!(rel_err(&(&m * &together), &b) < 1e-3, "n = {n}: residual");
+        // A view whose columns are not contiguous with each other (the
+        // leading rows of a taller matrix) solves the same.
+        let mut tall = DMatrix::from_fn(n + 3, 11, |i, j| if i < n { b[(i, j)] } else { 9.0 });
+        assert!(f.solve_mut(&mut tall.rows_mut(0, n)));
+        assert_eq!(tall.rows(0, n).into_owned(), together, "n = {n}: view");
+        assert!(
+            tall.rows(n, 3).iter().all(|&x| x == 9.0),
+            "n = {n}: rows below the view"
+        );
+    }
+}
