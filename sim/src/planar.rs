@@ -15,10 +15,10 @@
 //! - semi-implicit Euler: PD damping and armature implicit in the mass
 //!   matrix, Coriolis and centrifugal forces explicit (rapier with
 //!   `SimConfig::implicit_coriolis = false`, MuJoCo's `implicitfast`);
-//! - velocity-level contact and joint-limit rows solved by projected
-//!   Gauss–Seidel with rapier's soft-contact parameters (60 Hz, damping
-//!   ratio 10 against a fixed body, speculative contacts within 2 cm, at
-//!   most 3 m/s of penetration recovery);
+//! - velocity-level joint-limit and contact rows, in that order as in
+//!   rapier, solved by projected Gauss–Seidel with rapier's soft-contact
+//!   parameters (60 Hz, damping ratio 10 against a fixed body, speculative
+//!   contacts within 2 cm, at most 3 m/s of penetration recovery);
 //! - a biased pass whose velocities move the positions, then an unbiased
 //!   (relax) pass whose velocities are kept, as rapier's TGS-soft does, with
 //!   the same number of sweeps in both engines and friction in both passes
@@ -164,6 +164,9 @@ pub(crate) struct PlanarWorld {
     q: Vec<f64>,
     qd: Vec<f64>,
     joint_limits: bool,
+    /// Warm-start slots of the contact points (two each, normal and
+    /// friction); the joint limits' slots follow them.
+    contact_slots: usize,
     // Kinematics of the current `q`.
     pos: Vec<[f64; 2]>,
     ang: Vec<f64>,
@@ -304,6 +307,7 @@ impl PlanarWorld {
             q: vec![0.0; n],
             qd: vec![0.0; n],
             joint_limits: config.joint_limits,
+            contact_slots: 2 * points,
             pos: vec![[0.0; 2]; nb],
             ang: vec![0.0; nb],
             sin_cos: vec![(0.0, 1.0); nb],
@@ -690,8 +694,16 @@ impl PlanarWorld {
         Ok(())
     }
 
-    /// Contact rows (normal and friction per point within the prediction
-    /// distance of the floor) and joint-limit rows, at the current pose.
+    /// Joint-limit rows, then contact rows (normal and friction per point
+    /// within the prediction distance of the floor), at the current pose.
+    ///
+    /// Limits come first because rapier solves every joint row of a pass
+    /// before any contact (its `solve_pass`: the last constraint solved on
+    /// a body wins its residual, and contacts must win). An unconverged
+    /// Gauss–Seidel solve depends on its order, so the planar engine keeps
+    /// rapier's: with limits after the contacts, a laptop Flat policy
+    /// (seed 123) at 0.5 m/s walked 1.2 % cheaper in the planar engine than
+    /// in rapier, with them first 0.1 % (`pdwlab bench engines`, README).
     fn build_rows(&mut self, dt: f64) {
         self.rows.clear();
         self.row_j.clear();
@@ -699,6 +711,9 @@ impl PlanarWorld {
         let (erp_inv_dt, cfm) = softness(CONTACT_FREQUENCY_HZ, CONTACT_DAMPING_RATIO, dt);
         let mut jn = std::mem::take(&mut self.jn);
         let mut jt = std::mem::take(&mut self.jt);
+        if self.joint_limits {
+            self.build_limit_rows(dt, self.contact_slots, &mut jn);
+        }
         let mut slot = 0;
         for bi in 0..self.bodies.len() {
             for pi in 0..self.bodies[bi].points.len() {
@@ -748,15 +763,14 @@ impl PlanarWorld {
                 );
             }
         }
-        if self.joint_limits {
-            self.build_limit_rows(dt, slot, &mut jn);
-        }
+        debug_assert_eq!(slot, self.contact_slots);
         self.jn = jn;
         self.jt = jt;
     }
 
     /// One-sided rows for the joints within the prediction distance of a
-    /// limit; their warm-start slots follow the contact points' (`slot`).
+    /// limit; their warm-start slots follow the contact points' (`slot`,
+    /// two per contact point).
     fn build_limit_rows(&mut self, dt: f64, slot: usize, jn: &mut [f64]) {
         let (limit_erp_inv_dt, limit_cfm) = softness(LIMIT_FREQUENCY_HZ, LIMIT_DAMPING_RATIO, dt);
         for i in 0..self.joints.len() {
