@@ -266,6 +266,41 @@ impl RunDir {
         self.root.join("convergence")
     }
 
+    /// The checkpoints kept at `keep_checkpoints`: `checkpoints/`.
+    pub fn kept(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+
+    /// The run directory keeping update `update`'s checkpoint
+    /// (`checkpoints/u000250`: zero-padded, so that names sort by update).
+    pub fn kept_at(&self, update: u64) -> PathBuf {
+        self.kept().join(format!("u{update:06}"))
+    }
+
+    /// The checkpoints kept so far, (update, run directory), by update.
+    pub fn kept_checkpoints(&self) -> Result<Vec<(u64, PathBuf)>> {
+        let dir = self.kept();
+        if !dir.exists() {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::new();
+        for entry in std::fs::read_dir(&dir).map_err(|e| io(&dir, e))? {
+            let path = entry.map_err(|e| io(&dir, e))?.path();
+            let update = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix('u'))
+                .and_then(|n| n.parse::<u64>().ok());
+            if let Some(u) = update
+                && RunDir::new(&path).checkpoint().is_file()
+            {
+                out.push((u, path));
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
     /// Reads `run.json`.
     pub fn read_spec(&self) -> Result<RunSpec> {
         let p = self.spec();
@@ -278,10 +313,11 @@ impl RunDir {
     }
 }
 
-/// Copies the run's spec and its latest checkpoint into
-/// [`RunDir::convergence`], replacing what a previous attempt left there.
-fn keep_for_convergence(rd: &RunDir) -> Result<()> {
-    let to = RunDir::new(&rd.convergence());
+/// Copies the run's spec and its latest checkpoint into the run directory
+/// `to` ([`RunDir::convergence`], [`RunDir::kept_at`]), replacing what a
+/// previous attempt left there.
+fn keep_checkpoint(rd: &RunDir, to: &Path) -> Result<()> {
+    let to = RunDir::new(to);
     std::fs::create_dir_all(&to.root).map_err(|e| io(&to.root, e))?;
     for (from, into) in [(rd.spec(), to.spec()), (rd.checkpoint(), to.checkpoint())] {
         std::fs::copy(&from, &into).map_err(|e| io(&into, e))?;
@@ -480,7 +516,10 @@ pub fn train(
             log.flush().map_err(|e| io(&rd.log(), e))?;
             save(&trainer, &env)?;
             if Some(stats.update) == spec.scale.convergence_update() {
-                keep_for_convergence(&rd)?;
+                keep_checkpoint(&rd, &rd.convergence())?;
+            }
+            if spec.scale.keep_checkpoints {
+                keep_checkpoint(&rd, &rd.kept_at(stats.update))?;
             }
         }
         on_update(

@@ -268,6 +268,12 @@ settings! {
         eval_episode_seconds: f64 = 20.0,
         /// Write a checkpoint every this many updates.
         checkpoint_every: u64 = 100,
+        /// Also keep each of those checkpoints, as a run directory of its
+        /// own under `checkpoints/uNNNNNN` (off: only the latest and the
+        /// convergence check's are kept). Not in the paper: what
+        /// `pdwlab walk-curve` evaluates, to find the first update at which
+        /// a run walks (issue 20's time-to-walk curve).
+        keep_checkpoints: bool = false,
         /// Domain randomisation of tab:impl_sim during training.
         randomize: bool = true,
         /// Commanded forward speeds of the fixed-speed evaluation [m/s]

@@ -139,6 +139,30 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         log_hardware_format: Option<PathBuf>,
     },
+    /// Time to walk: each checkpoint a run kept (`--set
+    /// keep_checkpoints=true` at training) evaluated against the walking
+    /// criteria — the omnidirectional check (`eval --protocol omni-check`)
+    /// for a run with omnidirectional commands, the forward study's at 0.5,
+    /// 1.0 and 1.5 m/s otherwise — in update order, with the env steps and
+    /// training time of each, then the first update at which every command
+    /// walks.
+    WalkCurve {
+        /// Run directory written by `pdwlab train` (its `checkpoints/`).
+        #[arg(long)]
+        run: PathBuf,
+        /// Episodes per command and checkpoint.
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Seed of the evaluation episodes.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Statistics over CSV files (header row), one JSON object printed.
     Stats {
         #[command(subcommand)]
@@ -854,6 +878,15 @@ fn main() -> Result<()> {
             threads,
         } => with_threads(threads, || {
             run_cmd::export_policy(&run, &out, record_envs, record_steps, speed, threads)
+        }),
+        Command::WalkCurve {
+            run,
+            episodes,
+            seed,
+            threads,
+            json,
+        } => with_threads(threads, || {
+            run_cmd::walk_curve(&run, episodes, threads, seed, json)
         }),
         Command::Eval {
             run,

@@ -74,18 +74,41 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
-/// The omnidirectional walking check ([`run::OMNI_CHECK`]): each command
-/// evaluated over `episodes` episodes, one line (or one JSON object) per
-/// command with whether it meets the walking criteria, then whether all do.
-pub fn omni_check(
+/// One command of a walking check, evaluated.
+struct CommandCheck {
+    name: String,
+    command: [f64; 3],
+    survival: f64,
+    /// Planar for the omnidirectional check, sagittal for the forward one [m/s].
+    tracking_error: f64,
+    yaw_rate_error: f64,
+    gait_symmetry: Option<f64>,
+    mean_speed: f64,
+    stuck_rate: Option<f64>,
+    walks: bool,
+}
+
+impl CommandCheck {
+    fn json(&self) -> serde_json::Value {
+        let c = self.command;
+        serde_json::json!({
+            "command": self.name, "v_x": c[0], "v_y": c[1], "yaw_rate": c[2],
+            "survival": self.survival, "tracking_error": self.tracking_error,
+            "yaw_rate_error": self.yaw_rate_error, "gait_symmetry": self.gait_symmetry,
+            "mean_speed": self.mean_speed, "stuck_rate": self.stuck_rate, "walks": self.walks,
+        })
+    }
+}
+
+/// The omnidirectional walking check ([`run::OMNI_CHECK`]) of the run in
+/// `dir`: each command over `episodes` episodes against issue 20's criteria.
+fn omni_checks(
     dir: &Path,
     episodes: usize,
     threads: usize,
     seed: u64,
-    json: bool,
-) -> Result<()> {
+) -> Result<Vec<CommandCheck>> {
     let mut rows = Vec::new();
-    let mut all = true;
     for (name, c) in run::OMNI_CHECK {
         let r = run::evaluate(
             dir,
@@ -99,48 +122,241 @@ pub fn omni_check(
         .with_context(|| format!("evaluating {} under `{name}`", dir.display()))?;
         let n = r.records.len().max(1) as f64;
         let planar = r.records.iter().map(|e| e.tracking_error_xy).sum::<f64>() / n;
-        let symmetry = r.gait_symmetry.unwrap_or(0.0);
         let walks = r.survival >= run::WALK_SURVIVAL
             && planar < run::WALK_TRACKING
             && (c[2] == 0.0 || r.tracking_error_yaw < run::WALK_TRACKING)
-            && symmetry >= run::WALK_SYMMETRY;
-        all &= walks;
-        rows.push(serde_json::json!({
-            "command": name, "v_x": c[0], "v_y": c[1], "yaw_rate": c[2],
-            "survival": r.survival, "tracking_error": planar,
-            "yaw_rate_error": r.tracking_error_yaw, "gait_symmetry": r.gait_symmetry,
-            "mean_speed": r.mean_speed, "stuck_rate": r.stuck_rate, "walks": walks,
-        }));
-        if !json {
-            println!(
-                "{name:>8} ({:+.1}, {:+.1}, {:+.1}): survival {:.2}, tracking error {:.3} m/s, yaw-rate error {:.3} rad/s, symmetry {}, speed {:.2} m/s — {}",
-                c[0],
-                c[1],
-                c[2],
-                r.survival,
-                planar,
-                r.tracking_error_yaw,
-                fmt_opt(r.gait_symmetry, 2),
-                r.mean_speed,
-                if walks { "walks" } else { "does not walk" }
-            );
+            && r.gait_symmetry.unwrap_or(0.0) >= run::WALK_SYMMETRY;
+        rows.push(CommandCheck {
+            name: name.to_string(),
+            command: c,
+            survival: r.survival,
+            tracking_error: planar,
+            yaw_rate_error: r.tracking_error_yaw,
+            gait_symmetry: r.gait_symmetry,
+            mean_speed: r.mean_speed,
+            stuck_rate: r.stuck_rate,
+            walks,
+        });
+    }
+    Ok(rows)
+}
+
+/// The forward study's commanded speeds a walker must walk at (issue 18).
+const FORWARD_CHECK_SPEEDS: [f64; 3] = [0.5, 1.0, 1.5];
+
+/// The forward study's walking check of the run in `dir`: the fixed-speed
+/// protocol at each of [`FORWARD_CHECK_SPEEDS`] against the criteria of
+/// the `runs` table (survival, sagittal tracking error, gait symmetry).
+fn forward_checks(
+    dir: &Path,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+) -> Result<Vec<CommandCheck>> {
+    let mut rows = Vec::new();
+    for v in FORWARD_CHECK_SPEEDS {
+        let r = run::evaluate(
+            dir,
+            run::Protocol::FixedSpeed(v),
+            episodes,
+            threads,
+            seed,
+            None,
+            run::Capture::default(),
+        )
+        .with_context(|| format!("evaluating {} at {v} m/s", dir.display()))?;
+        let walks = r.survival >= run::FORWARD_WALK_SURVIVAL
+            && r.tracking_error < run::FORWARD_WALK_TRACKING
+            && r.gait_symmetry.unwrap_or(0.0) >= run::FORWARD_WALK_SYMMETRY;
+        rows.push(CommandCheck {
+            name: format!("{v} m/s"),
+            command: [v, 0.0, 0.0],
+            survival: r.survival,
+            tracking_error: r.tracking_error,
+            yaw_rate_error: r.tracking_error_yaw,
+            gait_symmetry: r.gait_symmetry,
+            mean_speed: r.mean_speed,
+            stuck_rate: r.stuck_rate,
+            walks,
+        });
+    }
+    Ok(rows)
+}
+
+/// The omnidirectional walking check ([`run::OMNI_CHECK`]): each command
+/// evaluated over `episodes` episodes, one line (or one JSON object) per
+/// command with whether it meets the walking criteria, then whether all do.
+pub fn omni_check(
+    dir: &Path,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    let rows = omni_checks(dir, episodes, threads, seed)?;
+    let all = rows.iter().all(|r| r.walks);
+    if json {
+        let rows: Vec<_> = rows.iter().map(CommandCheck::json).collect();
+        println!("{}", serde_json::json!({ "commands": rows, "walks": all }));
+        return Ok(());
+    }
+    for r in &rows {
+        let c = r.command;
+        println!(
+            "{:>8} ({:+.1}, {:+.1}, {:+.1}): survival {:.2}, tracking error {:.3} m/s, yaw-rate error {:.3} rad/s, symmetry {}, speed {:.2} m/s — {}",
+            r.name,
+            c[0],
+            c[1],
+            c[2],
+            r.survival,
+            r.tracking_error,
+            r.yaw_rate_error,
+            fmt_opt(r.gait_symmetry, 2),
+            r.mean_speed,
+            if r.walks { "walks" } else { "does not walk" }
+        );
+    }
+    println!(
+        "criteria: survival ≥ {}, tracking error < {} m/s (yaw rate < {} rad/s), symmetry ≥ {}: {}",
+        run::WALK_SURVIVAL,
+        run::WALK_TRACKING,
+        run::WALK_TRACKING,
+        run::WALK_SYMMETRY,
+        if all {
+            "met by every command"
+        } else {
+            "not met"
+        }
+    );
+    Ok(())
+}
+
+/// One kept checkpoint's place in its run: its update, the env steps and
+/// the training time by then (from the training log).
+struct CurvePoint {
+    update: u64,
+    env_steps: Option<u64>,
+    elapsed_s: Option<f64>,
+    checks: Vec<CommandCheck>,
+}
+
+impl CurvePoint {
+    fn walks(&self) -> bool {
+        self.checks.iter().all(|c| c.walks)
+    }
+}
+
+/// The training log's (env steps, elapsed seconds) at each update.
+fn log_times(rd: &run::RunDir) -> Result<std::collections::HashMap<u64, (u64, f64)>> {
+    let path = rd.log();
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Default::default()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut out = std::collections::HashMap::new();
+    for line in text.lines() {
+        if let Ok(l) = serde_json::from_str::<UpdateLog>(line) {
+            out.insert(l.update, (l.env_steps, l.elapsed_s));
         }
     }
-    if json {
-        println!("{}", serde_json::json!({ "commands": rows, "walks": all }));
-    } else {
-        println!(
-            "criteria: survival ≥ {}, tracking error < {} m/s (yaw rate < {} rad/s), symmetry ≥ {}: {}",
-            run::WALK_SURVIVAL,
-            run::WALK_TRACKING,
-            run::WALK_TRACKING,
-            run::WALK_SYMMETRY,
-            if all {
-                "met by every command"
-            } else {
-                "not met"
-            }
+    Ok(out)
+}
+
+/// `pdwlab walk-curve`: every checkpoint kept under `DIR/checkpoints/`
+/// (scale key `keep_checkpoints`) through the run's walking check — the
+/// omnidirectional one for a run with omnidirectional commands, the forward
+/// study's at 0.5, 1.0 and 1.5 m/s otherwise — in update order, then the
+/// first update at which every command walks (issue 20's time-to-walk).
+pub fn walk_curve(
+    dir: &Path,
+    episodes: usize,
+    threads: usize,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    let rd = run::RunDir::new(dir);
+    let spec = rd
+        .read_spec()
+        .with_context(|| format!("reading the run in {}", dir.display()))?;
+    let kept = rd.kept_checkpoints()?;
+    if kept.is_empty() {
+        anyhow::bail!(
+            "{}: no kept checkpoints (train with `--set keep_checkpoints=true` to keep one every `checkpoint_every` updates)",
+            rd.kept().display()
         );
+    }
+    let omni = spec.condition.commands == locomotion::spec::CommandSet::Omni;
+    let times = log_times(&rd)?;
+    let mut points = Vec::new();
+    for (update, path) in kept {
+        let checks = if omni {
+            omni_checks(&path, episodes, threads, seed)?
+        } else {
+            forward_checks(&path, episodes, threads, seed)?
+        };
+        let t = times.get(&update);
+        let p = CurvePoint {
+            update,
+            env_steps: t.map(|t| t.0),
+            elapsed_s: t.map(|t| t.1),
+            checks,
+        };
+        if !json {
+            let verdicts: Vec<String> = p
+                .checks
+                .iter()
+                .map(|c| format!("{} {}", c.name, if c.walks { "yes" } else { "no" }))
+                .collect();
+            println!(
+                "update {:>7}  env steps {:>11}  training {:>7} s  {}  — {}",
+                p.update,
+                p.env_steps
+                    .map(|s| s.to_string())
+                    .unwrap_or_else(|| "-".into()),
+                fmt_opt(p.elapsed_s, 0),
+                verdicts.join(", "),
+                if p.walks() { "walks" } else { "does not walk" }
+            );
+        }
+        points.push(p);
+    }
+    let first = points.iter().find(|p| p.walks());
+    if json {
+        let rows: Vec<_> = points
+            .iter()
+            .map(|p| {
+                serde_json::json!({
+                    "update": p.update, "env_steps": p.env_steps, "elapsed_s": p.elapsed_s,
+                    "commands": p.checks.iter().map(CommandCheck::json).collect::<Vec<_>>(),
+                    "walks": p.walks(),
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "check": if omni { "omni" } else { "forward" },
+                "episodes": episodes,
+                "checkpoints": rows,
+                "first_walking_update": first.map(|p| p.update),
+            })
+        );
+        return Ok(());
+    }
+    match first {
+        Some(p) => println!(
+            "first update at which every command walks: {} ({} env steps, {} s of training)",
+            p.update,
+            p.env_steps
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "-".into()),
+            fmt_opt(p.elapsed_s, 0)
+        ),
+        None => println!(
+            "no kept checkpoint walks under every command (the last: update {})",
+            points.last().map(|p| p.update).unwrap_or(0)
+        ),
     }
     Ok(())
 }

@@ -359,6 +359,111 @@ fn train_then_eval_at_smoke_scale() {
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// `walk-curve` evaluates every checkpoint `keep_checkpoints` kept, in
+/// update order, under the run's own check (forward speeds for a forward
+/// run, the omnidirectional commands for an omnidirectional one).
+#[test]
+fn walk_curve_evaluates_every_kept_checkpoint() {
+    let d = scratch("walk-curve");
+    for (study, condition, check, commands) in [
+        (
+            "forward.toml",
+            "flat",
+            "forward",
+            ["0.5 m/s", "1 m/s", "1.5 m/s"].as_slice(),
+        ),
+        (
+            "omni.toml",
+            "baseline",
+            "omni",
+            ["forward", "backward", "lateral", "turning"].as_slice(),
+        ),
+    ] {
+        let run = d.join(check);
+        let run_s = run.to_str().unwrap();
+        let study = format!("{}/../experiments/{study}", env!("CARGO_MANIFEST_DIR"));
+        let (ok, _, err) = pdwlab(&[
+            "train",
+            "--study",
+            &study,
+            "--condition",
+            condition,
+            "--seed",
+            "3",
+            "--scale",
+            "smoke",
+            "--out",
+            run_s,
+            "--threads",
+            "1",
+            "--set",
+            "updates=3",
+            "--set",
+            "checkpoint_every=2",
+            "--set",
+            "keep_checkpoints=true",
+            "--quiet",
+        ]);
+        assert!(ok, "{err}");
+        // Update 2 (checkpoint_every) and update 3 (the last).
+        for u in ["u000002", "u000003"] {
+            let kept = run.join("checkpoints").join(u);
+            assert!(
+                kept.join("checkpoint.safetensors").is_file(),
+                "{}",
+                kept.display()
+            );
+            assert!(kept.join("run.json").is_file(), "{}", kept.display());
+        }
+        let (ok, out, err) = pdwlab(&[
+            "walk-curve",
+            "--run",
+            run_s,
+            "--episodes",
+            "2",
+            "--threads",
+            "1",
+            "--json",
+        ]);
+        assert!(ok, "{err}");
+        let v = json(&out);
+        assert_eq!(v["check"], check, "{out}");
+        let points = v["checkpoints"].as_array().unwrap();
+        let updates: Vec<u64> = points
+            .iter()
+            .map(|p| p["update"].as_u64().unwrap())
+            .collect();
+        assert_eq!(updates, [2, 3], "{out}");
+        for p in points {
+            let names: Vec<&str> = p["commands"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c["command"].as_str().unwrap())
+                .collect();
+            assert_eq!(names, commands, "{out}");
+            assert!(
+                p["env_steps"].as_u64().unwrap() > 0 && p["elapsed_s"].is_number(),
+                "{p}"
+            );
+            // Three updates of four environments do not walk.
+            assert_eq!(p["walks"], false, "{p}");
+        }
+        assert!(v["first_walking_update"].is_null(), "{out}");
+    }
+    // A run that kept none says how to keep them.
+    let (ok, _, err) = pdwlab(&["walk-curve", "--run", d.to_str().unwrap()]);
+    assert!(!ok, "a directory without a run is an error");
+    let run = d.join("forward");
+    std::fs::remove_dir_all(run.join("checkpoints")).unwrap();
+    let (ok, _, err2) = pdwlab(&["walk-curve", "--run", run.to_str().unwrap()]);
+    assert!(
+        !ok && err2.contains("keep_checkpoints=true"),
+        "{err}\n{err2}"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
+
 #[test]
 fn stats_commands_print_the_specified_json() {
     let d = scratch("stats");
