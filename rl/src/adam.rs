@@ -106,6 +106,34 @@ struct StepConsts {
 }
 
 impl StepConsts {
+    /// The update of [`StepConsts::apply`] over equally long slices
+    /// (gradient, m, v, w) into (m', v', w'), element by element in f64.
+    /// Written as one loop over indices with no pushes so that the compiler
+    /// runs it two (SSE2) or more elements at a time: the same IEEE
+    /// operations in the same order on every element, so bit for bit what
+    /// a scalar loop gives (`vectorised_steps_are_the_scalar_ones_bit_for_bit`).
+    #[inline(always)]
+    fn apply_slices<T: Float>(
+        &self,
+        from: (&[T], &[T], &[T], &[T]),
+        to: (&mut [T], &mut [T], &mut [T]),
+    ) {
+        let (g, m, v, w) = from;
+        let (mo, vo, wo) = to;
+        let n = w.len();
+        let (g, m, v) = (&g[..n], &m[..n], &v[..n]);
+        let (mo, vo, wo) = (&mut mo[..n], &mut vo[..n], &mut wo[..n]);
+        for j in 0..n {
+            let gj = g[j].to_f64() * self.scale;
+            let mj = BETA1 * m[j].to_f64() + (1.0 - BETA1) * gj;
+            let vj = BETA2 * v[j].to_f64() + (1.0 - BETA2) * gj * gj;
+            let update = self.lr * (mj / self.bc1) / ((vj / self.bc2).sqrt() + EPS);
+            mo[j] = T::from_f64(mj);
+            vo[j] = T::from_f64(vj);
+            wo[j] = T::from_f64(w[j].to_f64() - update);
+        }
+    }
+
     /// (m', v', w') from the gradient, the moments and the weights, in one
     /// pass (in f64) instead of a dozen candle ops each allocating a copy.
     fn apply<T: Elem>(
@@ -131,20 +159,8 @@ impl StepConsts {
         let v = slice::<T>(cpu_storage(&vs, "adam")?, vl, "adam: v")?;
         let w = slice::<T>(cpu_storage(&ws, "adam")?, wl, "adam: weights")?;
         let n = w.len();
-        let (mut m2, mut v2, mut w2) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
-        for j in 0..n {
-            let gj = <T as Float>::to_f64(g[j]) * self.scale;
-            let mj = BETA1 * <T as Float>::to_f64(m[j]) + (1.0 - BETA1) * gj;
-            let vj = BETA2 * <T as Float>::to_f64(v[j]) + (1.0 - BETA2) * gj * gj;
-            let update = self.lr * (mj / self.bc1) / ((vj / self.bc2).sqrt() + EPS);
-            m2.push(<T as Float>::from_f64(mj));
-            v2.push(<T as Float>::from_f64(vj));
-            w2.push(<T as Float>::from_f64(<T as Float>::to_f64(w[j]) - update));
-        }
+        let (mut m2, mut v2, mut w2) = (vec![T::ZERO; n], vec![T::ZERO; n], vec![T::ZERO; n]);
+        self.apply_slices((&g[..n], &m[..n], &v[..n], w), (&mut m2, &mut v2, &mut w2));
         Ok((
             T::tensor(m2, shape.clone()),
             T::tensor(v2, shape.clone()),
@@ -157,6 +173,57 @@ impl StepConsts {
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
+
+    /// The loop of `apply_slices` (vectorised by the compiler) gives the
+    /// bits of the element-by-element scalar update it replaced, for f32
+    /// and f64, on values of mixed sign and magnitude.
+    #[test]
+    fn vectorised_steps_are_the_scalar_ones_bit_for_bit() {
+        fn scalar<T: Float>(k: &StepConsts, g: T, m: T, v: T, w: T) -> (T, T, T) {
+            let gj = g.to_f64() * k.scale;
+            let mj = BETA1 * m.to_f64() + (1.0 - BETA1) * gj;
+            let vj = BETA2 * v.to_f64() + (1.0 - BETA2) * gj * gj;
+            let update = k.lr * (mj / k.bc1) / ((vj / k.bc2).sqrt() + EPS);
+            (
+                T::from_f64(mj),
+                T::from_f64(vj),
+                T::from_f64(w.to_f64() - update),
+            )
+        }
+        fn check<T: Float + std::fmt::Debug>(bits: impl Fn(T) -> u64) {
+            let k = StepConsts {
+                lr: 3e-4,
+                scale: 0.7,
+                bc1: 1.0 - BETA1.powi(7),
+                bc2: 1.0 - BETA2.powi(7),
+            };
+            // A deterministic spread of values over twelve decades (n = 1027:
+            // whole vectors and a remainder).
+            let n = 1027;
+            let val = |i: usize, s: f64| {
+                let x = ((i as f64 * 0.618_033_988_75 + s).fract() - 0.5) * 2.0;
+                T::from_f64(x * 10f64.powi((i % 13) as i32 - 8))
+            };
+            let g: Vec<T> = (0..n).map(|i| val(i, 0.1)).collect();
+            let m: Vec<T> = (0..n).map(|i| val(i, 0.3)).collect();
+            let v: Vec<T> = (0..n)
+                .map(|i| T::from_f64(val(i, 0.7).to_f64().abs()))
+                .collect();
+            let w: Vec<T> = (0..n).map(|i| val(i, 0.9)).collect();
+            let (mut mo, mut vo, mut wo) = (vec![T::ZERO; n], vec![T::ZERO; n], vec![T::ZERO; n]);
+            k.apply_slices((&g, &m, &v, &w), (&mut mo, &mut vo, &mut wo));
+            for j in 0..n {
+                let (ms, vs, ws) = scalar(&k, g[j], m[j], v[j], w[j]);
+                assert_eq!(
+                    (bits(mo[j]), bits(vo[j]), bits(wo[j])),
+                    (bits(ms), bits(vs), bits(ws)),
+                    "element {j}"
+                );
+            }
+        }
+        check::<f32>(|x| x.to_bits() as u64);
+        check::<f64>(|x| x.to_bits());
+    }
 
     /// Two steps of torch.optim.Adam's update on two weights, written out.
     #[test]
