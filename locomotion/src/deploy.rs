@@ -32,7 +32,8 @@ pub fn policy_metadata(
     let model = sim::model::Model::resolve(&robot)?;
     let joints = &model.actuators;
     let config = sim::env::SimConfig::default();
-    let terms = observation_terms(joints.len());
+    let clock = spec.gait_shaping().clock_period;
+    let terms = observation_terms(joints.len(), clock > 0.0);
     let mut out = vec![
         ("robot", spec.scale.robot.clone()),
         ("joint_names", list(joints.iter().map(|j| j.name.clone()))),
@@ -75,6 +76,16 @@ pub fn policy_metadata(
         ("checkpoint_update", checkpoint_update.to_string()),
         ("commit", commit.to_string()),
     ];
+    if clock > 0.0 {
+        out.push((
+            "gait_clock",
+            format!(
+                "gait_clock = (sin 2πφ, cos 2πφ), φ = frac(t / {clock}) with t the time since \
+                 the controller started: 0 in its first observation, then control_period_s more \
+                 each step"
+            ),
+        ));
+    }
     if spec.scale.arch(spec.condition.policy).is_recurrent() {
         out.push((
             "recurrent_state",

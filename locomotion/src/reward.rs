@@ -219,6 +219,9 @@ pub struct StepState<'a> {
     /// Per foot, how long it has been in its current mode (in contact, or
     /// in the air) [s], for [`feet_air_time`].
     pub feet_mode_time: [f64; 2],
+    /// The left leg's gait-clock phase φ ∈ [0, 1) after this step, for
+    /// [`gait_contact`] (None without a clock).
+    pub clock_phase: Option<f64>,
     /// The step ended the episode in a terminal state.
     pub terminated: bool,
     /// Control period Δt [s].
@@ -383,23 +386,64 @@ pub const PDW_TERMS: [PdwTerm; 3] = [
     },
 ];
 
-/// Number of logged terms: 14 baseline + 3 PDW + the gait term.
-pub const NUM_TERMS: usize = BASE_TERMS.len() + PDW_TERMS.len() + 1;
+/// Number of logged terms: 14 baseline + 3 PDW + the two gait terms.
+pub const NUM_TERMS: usize = BASE_TERMS.len() + PDW_TERMS.len() + GAIT_TERMS.len();
 
-/// The gait term's name in the training log.
-pub const GAIT_TERM: &str = "feet_air_time";
+/// The gait terms' names in the training log: [`feet_air_time`] and
+/// [`gait_contact`], in that order.
+pub const GAIT_TERMS: [&str; 2] = ["feet_air_time", "gait_contact"];
 
 /// A gait term that is not in the paper, for scales too short for a 3-D
 /// robot to find a gait from r^base alone (the `air_time_reward` scale
 /// key; weight 0, off, at the paper's scale): Isaac Lab's
 /// `feet_air_time_positive_biped`, which its G1 velocity tasks use with
 /// weight 0.75 and threshold 0.4 s.
+///
+/// Also the gait clock of Unitree's G1 training (`unitree_rl_gym`; the
+/// `gait_clock_period` and `gait_contact_reward` scale keys, off at the
+/// paper's scale): a phase the policy observes and a term for feet that
+/// keep to it ([`gait_contact`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GaitShaping {
     /// Its weight w (0: off).
     pub weight: f64,
     /// The mode time it saturates at [s].
     pub threshold: f64,
+    /// The gait clock's period [s] (0: no clock).
+    pub clock_period: f64,
+    /// The weight of [`gait_contact`] (0: off).
+    pub contact_weight: f64,
+}
+
+impl GaitShaping {
+    /// The left leg's phase φ ∈ [0, 1) at episode time `t` [s] (the right
+    /// leg's is φ + 1/2), or None without a clock.
+    pub fn clock_phase(&self, t: f64) -> Option<f64> {
+        (self.clock_period > 0.0).then(|| (t / self.clock_period).rem_euclid(1.0))
+    }
+}
+
+/// The fraction of a leg's clock period spent in stance (unitree_rl_gym).
+pub const CLOCK_STANCE: f64 = 0.55;
+
+/// w Σ_legs 1[contact = (φ_leg < 0.55)], φ_L = φ, φ_R = φ + 1/2
+/// (unitree_rl_gym's G1 `contact` term): each foot is rewarded for being on
+/// the floor in its stance phase and off it in its swing phase. Weighted,
+/// before Δt; 0 without a clock phase.
+pub fn gait_contact(s: &StepState, g: &GaitShaping) -> f64 {
+    let Some(phase) = s.clock_phase else {
+        return 0.0;
+    };
+    if g.contact_weight == 0.0 {
+        return 0.0;
+    }
+    let legs = [phase, (phase + 0.5).rem_euclid(1.0)];
+    let kept = legs
+        .iter()
+        .zip(s.feet_contact)
+        .filter(|(p, c)| (**p < CLOCK_STANCE) == *c)
+        .count();
+    g.contact_weight * kept as f64
 }
 
 /// w · min(T, min over feet of 1[single stance] t_mode) · 1[‖c_xy‖ > 0.1]:
@@ -472,23 +516,35 @@ fn bilateral_flight(s: &StepState, p: &PdwSettings) -> f64 {
 /// (weighted, × Δt), baseline terms first, then the three PDW terms, then
 /// the gait term.
 pub fn reward(s: &StepState, p: &PdwSettings, g: &GaitShaping) -> (f64, [f64; NUM_TERMS]) {
-    combine(s.dt, &base_terms(s), &pdw_terms(s, p), feet_air_time(s, g))
+    combine(s.dt, &base_terms(s), &pdw_terms(s, p), gait_terms(s, g))
+}
+
+/// The gait terms [`feet_air_time`] and [`gait_contact`] (weighted, before Δt).
+pub fn gait_terms(s: &StepState, g: &GaitShaping) -> [f64; 2] {
+    [feet_air_time(s, g), gait_contact(s, g)]
 }
 
 /// [`reward`] from terms already evaluated: `base` from [`base_terms`] (raw
-/// f_i), `pdw` from [`pdw_terms`] and `gait` from [`feet_air_time`]
-/// (already weighted).
-pub fn combine(dt: f64, base: &[f64; 14], pdw: &[f64; 3], gait: f64) -> (f64, [f64; NUM_TERMS]) {
+/// f_i), `pdw` from [`pdw_terms`] and `gait` from [`feet_air_time`] and
+/// [`gait_contact`] (already weighted).
+pub fn combine(
+    dt: f64,
+    base: &[f64; 14],
+    pdw: &[f64; 3],
+    gait: [f64; 2],
+) -> (f64, [f64; NUM_TERMS]) {
     let mut parts = [0.0; NUM_TERMS];
     let (base_parts, rest) = parts.split_at_mut(BASE_TERMS.len());
-    let (pdw_parts, gait_part) = rest.split_at_mut(PDW_TERMS.len());
+    let (pdw_parts, gait_parts) = rest.split_at_mut(PDW_TERMS.len());
     for ((part, t), f) in base_parts.iter_mut().zip(&BASE_TERMS).zip(base) {
         *part = dt * t.weight * f;
     }
     for (part, v) in pdw_parts.iter_mut().zip(pdw) {
         *part = dt * v;
     }
-    gait_part[0] = dt * gait;
+    for (part, v) in gait_parts.iter_mut().zip(gait) {
+        *part = dt * v;
+    }
     (parts.iter().sum(), parts)
 }
 
@@ -499,7 +555,7 @@ pub fn term_names() -> [&'static str; NUM_TERMS] {
     for (slot, name) in out.iter_mut().zip(
         names
             .chain(PDW_TERMS.iter().map(|t| t.name))
-            .chain(std::iter::once(GAIT_TERM)),
+            .chain(GAIT_TERMS),
     ) {
         *slot = name;
     }

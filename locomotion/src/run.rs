@@ -153,11 +153,13 @@ impl RunSpec {
         Ok(self.scale.engine)
     }
 
-    /// The scale's gait term (weight 0, off, unless the scale sets it).
-    pub(crate) fn gait_shaping(&self) -> crate::reward::GaitShaping {
+    /// The scale's gait terms and clock (off unless the scale sets them).
+    pub fn gait_shaping(&self) -> crate::reward::GaitShaping {
         crate::reward::GaitShaping {
             weight: self.scale.air_time_reward,
             threshold: self.scale.air_time_threshold,
+            clock_period: self.scale.gait_clock_period,
+            contact_weight: self.scale.gait_contact_reward,
         }
     }
 

@@ -251,6 +251,18 @@ settings! {
         air_time_reward: f64 = 0.0,
         /// The cap of that term [s] (Isaac Lab's G1: 0.4).
         air_time_threshold: f64 = 0.4,
+        /// Not in the paper (0, off): the period [s] of a gait clock, the
+        /// mechanism of Unitree's own G1 training (`unitree_rl_gym`, 0.8
+        /// s): each episode's time t gives the left leg the phase
+        /// φ = frac(t / period) and the right leg φ + 1/2, and the actor
+        /// and critic observe sin 2πφ and cos 2πφ after the previous action
+        /// (two more inputs a frame), in training and at evaluation.
+        gait_clock_period: f64 = 0.0,
+        /// The weight of the clock's contact term (`reward::gait_contact`,
+        /// unitree_rl_gym's `contact`, 0.18 there): per leg, 1 when its
+        /// contact matches its phase (stance while φ < 0.55), added to
+        /// r^base in every condition. Needs `gait_clock_period`.
+        gait_contact_reward: f64 = 0.0,
         /// Train every condition with this architecture instead of its own
         /// ("" keeps the condition's).
         policy_override: PolicyOverride = PolicyOverride::Keep,
@@ -597,6 +609,27 @@ impl Scale {
             return Err(bad(
                 "air_time_threshold",
                 format!("must be positive, got {}", self.air_time_threshold),
+            ));
+        }
+        if !(self.gait_clock_period >= 0.0 && self.gait_clock_period.is_finite()) {
+            return Err(bad(
+                "gait_clock_period",
+                format!(
+                    "must be zero (no clock) or a period in seconds, got {}",
+                    self.gait_clock_period
+                ),
+            ));
+        }
+        if !(self.gait_contact_reward >= 0.0 && self.gait_contact_reward.is_finite()) {
+            return Err(bad(
+                "gait_contact_reward",
+                format!("must be zero or positive, got {}", self.gait_contact_reward),
+            ));
+        }
+        if self.gait_contact_reward > 0.0 && self.gait_clock_period == 0.0 {
+            return Err(bad(
+                "gait_contact_reward",
+                "needs a gait clock: set gait_clock_period too".into(),
             ));
         }
         if !(self.init_noise_std > 0.0 && self.init_noise_std.is_finite()) {

@@ -47,9 +47,11 @@ pub fn joint_mirror(actuators: &[ActuatorModel]) -> Option<SignedPermutation> {
 
 /// One observation frame's mirror, laid out as the task's frame: base
 /// angular velocity (3), projected gravity (3), command (3), joint
-/// positions, joint velocities, previous action (each by `joints`), then,
-/// with `lin_vel`, the critic's base linear velocity (3).
-pub fn frame_mirror(joints: &SignedPermutation, lin_vel: bool) -> SignedPermutation {
+/// positions, joint velocities, previous action (each by `joints`), with
+/// `clock` the gait clock's (sin 2πφ, cos 2πφ), then, with `lin_vel`, the
+/// critic's base linear velocity (3). Mirrored, the legs swap phases: the
+/// left leg's phase becomes φ + 1/2, so both clock inputs change sign.
+pub fn frame_mirror(joints: &SignedPermutation, clock: bool, lin_vel: bool) -> SignedPermutation {
     let fixed = |sign: [f32; 3]| SignedPermutation {
         source: vec![0, 1, 2],
         sign: sign.to_vec(),
@@ -63,5 +65,13 @@ pub fn frame_mirror(joints: &SignedPermutation, lin_vel: bool) -> SignedPermutat
         .then(joints)
         .then(joints)
         .then(joints);
+    let frame = if clock {
+        frame.then(&SignedPermutation {
+            source: vec![0, 1],
+            sign: vec![-1.0, -1.0],
+        })
+    } else {
+        frame
+    };
     if lin_vel { frame.then(&vector) } else { frame }
 }

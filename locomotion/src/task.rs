@@ -32,17 +32,23 @@ pub use crate::episode::EpisodeSummary;
 pub const ACTION_SCALE: f32 = 0.25;
 
 /// The actor's observation of one control step (Sec. III-A), in order:
-/// (name, size for `joints` actuated joints). The critic's adds the base
-/// linear velocity (3); `history` such frames are stacked, oldest first.
-pub fn observation_terms(joints: usize) -> [(&'static str, usize); 6] {
-    [
+/// (name, size for `joints` actuated joints), then, with a gait clock (not
+/// in the paper; `reward::GaitShaping`), sin 2πφ and cos 2πφ of the left
+/// leg's phase. The critic's adds the base linear velocity (3); `history`
+/// such frames are stacked, oldest first.
+pub fn observation_terms(joints: usize, clock: bool) -> Vec<(&'static str, usize)> {
+    let mut terms = vec![
         ("base_ang_vel", 3),
         ("projected_gravity", 3),
         ("velocity_command", 3),
         ("joint_pos_rel", joints),
         ("joint_vel", joints),
         ("last_action", joints),
-    ]
+    ];
+    if clock {
+        terms.push(("gait_clock", 2));
+    }
+    terms
 }
 /// Robot mass used in every cost of transport (Sec. IV-A: 33.34 kg).
 pub const COT_MASS: f64 = 33.34;
@@ -125,6 +131,8 @@ struct EnvState {
     /// Per foot: in contact at the last step, and for how long it has
     /// been in that mode [s] (Isaac Lab's current contact and air times).
     feet_mode: [(bool, f64); 2],
+    /// Control steps since the episode began (the gait clock's time).
+    clock_steps: u32,
     episode: Episode,
     rng: ChaCha8Rng,
     /// The last step's reward terms and reward, for recordings.
@@ -274,7 +282,8 @@ impl LocomotionEnv {
             .filter(|(i, b)| *i == 0 || b.name == "torso_link")
             .map(|(i, _)| i)
             .collect();
-        let obs_step = observation_terms(nj).iter().map(|t| t.1).sum();
+        let clock = opts.gait.clock_period > 0.0;
+        let obs_step = observation_terms(nj, clock).iter().map(|t| t.1).sum();
         let episode_steps = (opts.episode_seconds / dt).round().max(1.0) as u32;
         let schedule = Schedule {
             k_w: condition.k_w,
@@ -298,6 +307,7 @@ impl LocomotionEnv {
                     action_prev: vec![0.0; nj],
                     qd_prev: vec![0.0; nj],
                     feet_mode: [(false, 0.0); 2],
+                    clock_steps: 0,
                     episode: Episode::default(),
                     rng,
                     last_terms: [0.0; NUM_TERMS],
@@ -545,6 +555,7 @@ impl LocomotionEnv {
         e.action_prev.fill(0.0);
         e.qd_prev.copy_from_slice(&qd);
         e.feet_mode = [(false, 0.0); 2];
+        e.clock_steps = 0;
         e.episode.restart(target, xy);
         let (o, c) = self.observation(i);
         self.actor.reset(i, &o);
@@ -564,9 +575,20 @@ impl LocomotionEnv {
         o.extend(f.q.iter().zip(&self.q_default).map(|(q, d)| q - d));
         o.extend_from_slice(&f.qd);
         o.extend_from_slice(&e.action);
+        if let Some(phase) = self.clock_phase(i) {
+            let angle = std::f64::consts::TAU * phase;
+            o.extend([angle.sin() as f32, angle.cos() as f32]);
+        }
         let mut c = o.clone();
         c.extend_from_slice(&f.lin_vel_body);
         (o, c)
+    }
+
+    /// Env `i`'s gait-clock phase (left leg), None without a clock.
+    fn clock_phase(&self, i: usize) -> Option<f64> {
+        self.opts
+            .gait
+            .clock_phase(self.envs[i].clock_steps as f64 * self.dt)
     }
 
     fn gravity_for(&self, i: usize) -> [f64; 3] {
@@ -645,9 +667,10 @@ impl VecEnv for LocomotionEnv {
     fn mirror(&self) -> Option<Mirror> {
         let joints = crate::symmetry::joint_mirror(&self.batch.model().actuators)?;
         let depth = self.opts.history;
+        let clock = self.opts.gait.clock_period > 0.0;
         Some(Mirror {
-            obs: crate::symmetry::frame_mirror(&joints, false).repeated(depth),
-            critic_obs: crate::symmetry::frame_mirror(&joints, true).repeated(depth),
+            obs: crate::symmetry::frame_mirror(&joints, clock, false).repeated(depth),
+            critic_obs: crate::symmetry::frame_mirror(&joints, clock, true).repeated(depth),
             actions: joints,
         })
     }
@@ -762,6 +785,7 @@ impl LocomotionEnv {
         // starts the count again (so a fresh episode's feet count from 0).
         let feet = [frame.foot_contact[0], frame.foot_contact[1]];
         let e = &mut self.envs[i];
+        e.clock_steps += 1;
         for (m, c) in e.feet_mode.iter_mut().zip(feet) {
             *m = if m.0 == c {
                 (c, m.1 + self.dt)
@@ -769,6 +793,7 @@ impl LocomotionEnv {
                 (c, self.dt)
             };
         }
+        let clock_phase = self.clock_phase(i);
         let e = &self.envs[i];
         let state = StepState {
             cmd: e.cmd.current,
@@ -789,11 +814,12 @@ impl LocomotionEnv {
             contact_exempt: &self.contact_exempt,
             feet_contact: feet,
             feet_mode_time: [e.feet_mode[0].1, e.feet_mode[1].1],
+            clock_phase,
             terminated: fell,
             dt: self.dt,
         };
         let base = reward::base_terms(&state);
-        let gait = reward::feet_air_time(&state, &self.opts.gait);
+        let gait = reward::gait_terms(&state, &self.opts.gait);
         let (task, parts) = reward::combine(self.dt, &base, &reward::pdw_terms(&state, pdw), gait);
         for (s, p) in self.term_sums.iter_mut().zip(&parts) {
             *s += p;

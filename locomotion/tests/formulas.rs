@@ -197,6 +197,7 @@ fn state<'a>(f: &'a Fixture, cmd: [f64; 3]) -> StepState<'a> {
         contact_exempt: &f.exempt,
         feet_contact: [true, false],
         feet_mode_time: [0.3, 0.12],
+        clock_phase: None,
         terminated: false,
         dt: 0.02,
     }
@@ -442,6 +443,7 @@ fn the_gait_term_rewards_single_stance_up_to_its_cap() {
     let g = GaitShaping {
         weight: 0.75,
         threshold: 0.4,
+        ..GaitShaping::default()
     };
     // Left in stance for 0.3 s, right swinging for 0.12 s: min 0.12.
     let s = state(&f, [1.0, 0.0, 0.3]);
@@ -462,4 +464,41 @@ fn the_gait_term_rewards_single_stance_up_to_its_cap() {
         assert_eq!(feet_air_time(s, &g), 0.0);
     }
     assert_eq!(feet_air_time(&s, &GaitShaping::default()), 0.0);
+}
+
+/// unitree_rl_gym's G1 `contact` term: per leg, 1 when its contact matches
+/// its clock phase (stance while φ < 0.55, the right leg half a period
+/// behind the left), × w, × Δt in the reward; nothing without a clock.
+#[test]
+fn the_clock_contact_term_counts_the_feet_that_keep_to_their_phase() {
+    let f = fixture();
+    let g = GaitShaping {
+        clock_period: 0.8,
+        contact_weight: 0.18,
+        ..GaitShaping::default()
+    };
+    assert_eq!(g.clock_phase(0.2), Some(0.25));
+    assert!(close(g.clock_phase(1.0).unwrap(), 0.25, 1e-12));
+    assert_eq!(GaitShaping::default().clock_phase(0.2), None);
+    // φ = 0.25: left in stance (0.25 < 0.55), right in swing (0.75).
+    let mut s = state(&f, [1.0, 0.0, 0.0]);
+    s.clock_phase = Some(0.25);
+    for (feet, kept) in [
+        ([true, false], 2.0),
+        ([true, true], 1.0),
+        ([false, false], 1.0),
+        ([false, true], 0.0),
+    ] {
+        s.feet_contact = feet;
+        assert!(close(gait_contact(&s, &g), 0.18 * kept, 1e-12), "{feet:?}");
+    }
+    // φ = 0.5: both legs in stance (left 0.5, right 0.0).
+    s.clock_phase = Some(0.5);
+    s.feet_contact = [true, true];
+    assert!(close(gait_contact(&s, &g), 0.36, 1e-12));
+    let (_, parts) = reward(&s, &PdwSettings::default(), &g);
+    assert!(close(parts[18], 0.02 * 0.36, 1e-15));
+    assert_eq!(term_names()[18], "gait_contact");
+    s.clock_phase = None;
+    assert_eq!(gait_contact(&s, &g), 0.0);
 }

@@ -353,6 +353,30 @@ fn the_kl_target_is_a_scale_key_that_reaches_the_ppo_settings() {
     }
 }
 
+/// The gait clock's keys reach the task's shaping, and a contact weight
+/// without a clock, a negative period or weight are refused by name.
+#[test]
+fn the_gait_clock_keys_reach_the_task_and_bad_values_are_refused() {
+    assert_eq!(smoke_spec(1, &[]).gait_shaping().clock_period, 0.0);
+    let spec = smoke_spec(1, &["gait_clock_period=0.8", "gait_contact_reward=0.18"]);
+    let g = spec.gait_shaping();
+    assert_eq!((g.clock_period, g.contact_weight), (0.8, 0.18));
+    let (mut c, mut s) = (Condition::default(), Scale::default());
+    let e = override_err(&mut c, &mut s, "gait_contact_reward=0.18");
+    assert!(
+        e.contains("gait_contact_reward") && e.contains("gait_clock_period"),
+        "{e}"
+    );
+    for (bad, key) in [
+        ("gait_clock_period=-0.8", "gait_clock_period"),
+        ("gait_contact_reward=-1", "gait_contact_reward"),
+    ] {
+        let (mut c, mut s) = (Condition::default(), Scale::default());
+        let e = override_err(&mut c, &mut s, bad);
+        assert!(e.contains(key), "{e}");
+    }
+}
+
 #[test]
 fn convergence_is_judged_from_the_last_checkpoint_at_four_fifths_of_training() {
     let scale = |updates, checkpoint_every| Scale {
@@ -487,8 +511,8 @@ fn a_smoke_run_is_deterministic_logs_and_evaluates() {
     ] {
         assert!(first.get(key).is_some(), "log lacks {key}");
     }
-    // 14 of r^base, 3 PDW terms and the gait term.
-    assert_eq!(first["terms"].as_object().unwrap().len(), 18);
+    // 14 of r^base, 3 PDW terms and the two gait terms.
+    assert_eq!(first["terms"].as_object().unwrap().len(), 19);
     // Another seed, another run.
     run::train(&smoke_spec(43, &[]), &c, 1, |_, _| {}, &|| false).unwrap();
     assert_ne!(log_values(&c), la);
@@ -1024,6 +1048,7 @@ fn the_gait_term_counts_each_feet_mode_from_the_simulators_contacts() {
     let gait = locomotion::reward::GaitShaping {
         weight: 0.75,
         threshold: 0.4,
+        ..Default::default()
     };
     let options = TaskOptions {
         gait,
@@ -1032,7 +1057,7 @@ fn the_gait_term_counts_each_feet_mode_from_the_simulators_contacts() {
     let mut env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
     let gait_term = locomotion::reward::term_names()
         .iter()
-        .position(|n| *n == locomotion::reward::GAIT_TERM)
+        .position(|n| *n == locomotion::reward::GAIT_TERMS[0])
         .unwrap();
     // Left hip flexed by 0.5 rad and knee by 1 rad (action scale 0.25).
     let mut a = vec![0.0f32; env.action_dim()];
@@ -1070,4 +1095,76 @@ fn the_gait_term_counts_each_feet_mode_from_the_simulators_contacts() {
         single >= 5,
         "the lifted leg gave {single} steps of single stance"
     );
+}
+
+/// The gait clock (`gait_clock_period`, unitree_rl_gym's): two more inputs a
+/// frame, sin 2πφ and cos 2πφ of the left leg's phase at the episode's
+/// time, read by the actor after the previous action and by the critic
+/// before the base velocity; the contact term counts the feet whose
+/// simulator contact matches their phase; the mirror negates both inputs
+/// (the legs swap phases).
+#[test]
+fn the_gait_clock_is_observed_and_its_contact_term_follows_the_feet() {
+    let robot = Robot::by_name("g1_12dof").unwrap();
+    let gait = locomotion::reward::GaitShaping {
+        clock_period: 0.8,
+        contact_weight: 0.18,
+        ..Default::default()
+    };
+    let plain = LocomotionEnv::new(
+        &robot,
+        &Condition::default(),
+        opts(1, Some([0.5, 0.0, 0.0])),
+    )
+    .unwrap();
+    let options = TaskOptions {
+        gait,
+        ..opts(1, Some([0.5, 0.0, 0.0]))
+    };
+    let mut env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
+    assert_eq!(env.obs_dim(), plain.obs_dim() + 2 * 5);
+    assert_eq!(env.critic_obs_dim(), plain.critic_obs_dim() + 2 * 5);
+    let contact_term = locomotion::reward::term_names()
+        .iter()
+        .position(|n| *n == locomotion::reward::GAIT_TERMS[1])
+        .unwrap();
+    let clock = |o: &[f32], back: usize| [o[o.len() - back - 2], o[o.len() - back - 1]];
+    let (o, c) = env.observe();
+    assert_eq!(clock(&o, 0), [0.0, 1.0]);
+    assert_eq!(clock(&c, 3), [0.0, 1.0]);
+    let m = env.mirror().expect("the G1 is left–right symmetric");
+    assert!(m.obs.is_involution() && m.critic_obs.is_involution());
+    let mirrored = m.obs.apply_rows(&o);
+    assert_eq!(clock(&mirrored, 0), [-0.0, -1.0]);
+    assert_eq!(clock(&m.critic_obs.apply_rows(&c), 3), [-0.0, -1.0]);
+    let a = vec![0.0f32; env.action_dim()];
+    // The simulator's f32 control period, as the task counts time (with
+    // 0.02 exactly, step 2's right leg would sit on the stance edge 0.55).
+    let dt = sim::env::SimConfig::default().control_dt() as f64;
+    let mut kept_total = 0.0;
+    for step in 1..=60 {
+        let out = env.step(&a).unwrap();
+        assert!(!out.ended()[0], "the robot fell at step {step}");
+        let phase = (step as f64 * dt / 0.8).fract();
+        let angle = std::f64::consts::TAU * phase;
+        let got = clock(&out.obs, 0);
+        assert!(
+            (got[0] as f64 - angle.sin()).abs() < 1e-6
+                && (got[1] as f64 - angle.cos()).abs() < 1e-6,
+            "step {step}: clock {got:?} at phase {phase}"
+        );
+        let feet = env.sim().env(0).frame().foot_contact.clone();
+        let stance = [phase < 0.55, (phase + 0.5).fract() < 0.55];
+        let kept = stance.iter().zip(&feet).filter(|(s, c)| *s == *c).count() as f64;
+        kept_total += kept;
+        let want = dt * 0.18 * kept;
+        let term = env.last_reward(0).0[contact_term];
+        // Δt is the simulator's f32 control period.
+        assert!(
+            (term - want).abs() < 1e-9,
+            "step {step}: {term} against {want}"
+        );
+    }
+    // Standing on both feet keeps each leg's stance phases only.
+    assert!(kept_total > 0.0 && kept_total < 120.0, "{kept_total}");
 }
