@@ -174,8 +174,8 @@ try {
     await page.goto(`${base}/#/run/${run}`);
     await page.waitForSelector("svg[data-series^='terms.']");
     const terms = await page.$$eval("svg[data-series^='terms.']", (s) => s.length);
-    // 14 of r^base, 3 PDW terms and the gait term.
-    check(terms === 18, `the run page plots each of the 18 reward terms (${terms})`);
+    // 14 of r^base, 3 PDW terms and the two gait terms.
+    check(terms === 19, `the run page plots each of the 19 reward terms (${terms})`);
     const protocols = await page.$$eval("table tbody tr td:first-child", (tds) => [...new Set(tds.map((t) => t.textContent))]);
     for (const p of ["fixed_speed", "forward_phase", "push_recovery"]) {
       check(protocols.includes(p), `the run page's evaluation has ${p} episodes (${protocols.join(", ")})`);
