@@ -32,8 +32,8 @@ pub fn policy_metadata(
     let model = sim::model::Model::resolve(&robot)?;
     let joints = &model.actuators;
     let config = sim::env::SimConfig::default();
-    let clock = spec.gait_shaping().clock_period;
-    let terms = observation_terms(joints.len(), clock > 0.0);
+    let gait = spec.gait_shaping();
+    let terms = observation_terms(joints.len(), gait.has_clock());
     let mut out = vec![
         ("robot", spec.scale.robot.clone()),
         ("joint_names", list(joints.iter().map(|j| j.name.clone()))),
@@ -76,13 +76,14 @@ pub fn policy_metadata(
         ("checkpoint_update", checkpoint_update.to_string()),
         ("commit", commit.to_string()),
     ];
-    if clock > 0.0 {
+    if gait.has_clock() {
         out.push((
             "gait_clock",
             format!(
-                "gait_clock = (sin 2πφ, cos 2πφ), φ = frac(t / {clock}) with t the time since \
+                "gait_clock = (sin 2πφ, cos 2πφ), φ = frac(t / {}) with t the time since \
                  the controller started: 0 in its first observation, then control_period_s more \
-                 each step"
+                 each step",
+                gait.clock_period
             ),
         ));
     }

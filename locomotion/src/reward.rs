@@ -416,10 +416,16 @@ pub struct GaitShaping {
 }
 
 impl GaitShaping {
+    /// Whether there is a gait clock (the policy observes it).
+    pub fn has_clock(&self) -> bool {
+        self.clock_period > 0.0
+    }
+
     /// The left leg's phase φ ∈ [0, 1) at episode time `t` [s] (the right
     /// leg's is φ + 1/2), or None without a clock.
     pub fn clock_phase(&self, t: f64) -> Option<f64> {
-        (self.clock_period > 0.0).then(|| (t / self.clock_period).rem_euclid(1.0))
+        self.has_clock()
+            .then(|| (t / self.clock_period).rem_euclid(1.0))
     }
 }
 

@@ -282,8 +282,10 @@ impl LocomotionEnv {
             .filter(|(i, b)| *i == 0 || b.name == "torso_link")
             .map(|(i, _)| i)
             .collect();
-        let clock = opts.gait.clock_period > 0.0;
-        let obs_step = observation_terms(nj, clock).iter().map(|t| t.1).sum();
+        let obs_step = observation_terms(nj, opts.gait.has_clock())
+            .iter()
+            .map(|t| t.1)
+            .sum();
         let episode_steps = (opts.episode_seconds / dt).round().max(1.0) as u32;
         let schedule = Schedule {
             k_w: condition.k_w,
@@ -667,7 +669,7 @@ impl VecEnv for LocomotionEnv {
     fn mirror(&self) -> Option<Mirror> {
         let joints = crate::symmetry::joint_mirror(&self.batch.model().actuators)?;
         let depth = self.opts.history;
-        let clock = self.opts.gait.clock_period > 0.0;
+        let clock = self.opts.gait.has_clock();
         Some(Mirror {
             obs: crate::symmetry::frame_mirror(&joints, clock, false).repeated(depth),
             critic_obs: crate::symmetry::frame_mirror(&joints, clock, true).repeated(depth),

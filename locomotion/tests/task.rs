@@ -1038,6 +1038,14 @@ fn a_rollout_recording_holds_what_the_simulator_and_the_reward_had() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Where the training log's reward terms put the term `name`.
+fn term_index(name: &str) -> usize {
+    locomotion::reward::term_names()
+        .iter()
+        .position(|n| *n == name)
+        .unwrap_or_else(|| panic!("no reward term {name}"))
+}
+
 /// The gait term (`air_time_reward`) on the simulated 3-D G1: a leg lifted
 /// puts the robot in single stance, and each step's term is Δt w ·
 /// min(cap, the two feet's times in their mode) as counted from the
@@ -1055,10 +1063,7 @@ fn the_gait_term_counts_each_feet_mode_from_the_simulators_contacts() {
         ..opts(1, Some([1.0, 0.0, 0.0]))
     };
     let mut env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
-    let gait_term = locomotion::reward::term_names()
-        .iter()
-        .position(|n| *n == locomotion::reward::GAIT_TERMS[0])
-        .unwrap();
+    let gait_term = term_index(locomotion::reward::GAIT_TERMS[0]);
     // Left hip flexed by 0.5 rad and knee by 1 rad (action scale 0.25).
     let mut a = vec![0.0f32; env.action_dim()];
     a[0] = -2.0;
@@ -1124,10 +1129,7 @@ fn the_gait_clock_is_observed_and_its_contact_term_follows_the_feet() {
     let mut env = LocomotionEnv::new(&robot, &Condition::default(), options).unwrap();
     assert_eq!(env.obs_dim(), plain.obs_dim() + 2 * 5);
     assert_eq!(env.critic_obs_dim(), plain.critic_obs_dim() + 2 * 5);
-    let contact_term = locomotion::reward::term_names()
-        .iter()
-        .position(|n| *n == locomotion::reward::GAIT_TERMS[1])
-        .unwrap();
+    let contact_term = term_index(locomotion::reward::GAIT_TERMS[1]);
     let clock = |o: &[f32], back: usize| [o[o.len() - back - 2], o[o.len() - back - 1]];
     let (o, c) = env.observe();
     assert_eq!(clock(&o, 0), [0.0, 1.0]);

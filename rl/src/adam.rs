@@ -160,7 +160,7 @@ impl StepConsts {
         let w = slice::<T>(cpu_storage(&ws, "adam")?, wl, "adam: weights")?;
         let n = w.len();
         let (mut m2, mut v2, mut w2) = (vec![T::ZERO; n], vec![T::ZERO; n], vec![T::ZERO; n]);
-        self.apply_slices((&g[..n], &m[..n], &v[..n], w), (&mut m2, &mut v2, &mut w2));
+        self.apply_slices((g, m, v, w), (&mut m2, &mut v2, &mut w2));
         Ok((
             T::tensor(m2, shape.clone()),
             T::tensor(v2, shape.clone()),
