@@ -145,7 +145,9 @@ enum Command {
     /// for a run with omnidirectional commands, the forward study's at 0.5,
     /// 1.0 and 1.5 m/s otherwise — in update order, with the env steps and
     /// training time of each, then the first update at which every command
-    /// walks.
+    /// walks, each checkpoint's CoT at 1.0 m/s straight ahead, and the first
+    /// update from which that CoT stays within 3 % of the last checkpoint's
+    /// (time to converged CoT).
     WalkCurve {
         /// Run directory written by `pdwlab train` (its `checkpoints/`).
         #[arg(long)]

@@ -85,6 +85,8 @@ struct CommandCheck {
     gait_symmetry: Option<f64>,
     mean_speed: f64,
     stuck_rate: Option<f64>,
+    /// Mean CoT over the episodes of at least 0.5 m.
+    cot: Option<f64>,
     walks: bool,
 }
 
@@ -95,7 +97,8 @@ impl CommandCheck {
             "command": self.name, "v_x": c[0], "v_y": c[1], "yaw_rate": c[2],
             "survival": self.survival, "tracking_error": self.tracking_error,
             "yaw_rate_error": self.yaw_rate_error, "gait_symmetry": self.gait_symmetry,
-            "mean_speed": self.mean_speed, "stuck_rate": self.stuck_rate, "walks": self.walks,
+            "mean_speed": self.mean_speed, "stuck_rate": self.stuck_rate, "cot": self.cot,
+            "walks": self.walks,
         })
     }
 }
@@ -135,6 +138,7 @@ fn omni_checks(
             gait_symmetry: r.gait_symmetry,
             mean_speed: r.mean_speed,
             stuck_rate: r.stuck_rate,
+            cot: r.cot,
             walks,
         });
     }
@@ -177,6 +181,7 @@ fn forward_checks(
             gait_symmetry: r.gait_symmetry,
             mean_speed: r.mean_speed,
             stuck_rate: r.stuck_rate,
+            cot: r.cot,
             walks,
         });
     }
@@ -244,6 +249,29 @@ impl CurvePoint {
     fn walks(&self) -> bool {
         self.checks.iter().all(|c| c.walks)
     }
+
+    /// CoT under the check's straight-ahead command at
+    /// [`run::CONVERGENCE_SPEED`] (the forward check's 1.0 m/s, the
+    /// omnidirectional check's forward command).
+    fn cot(&self) -> Option<f64> {
+        self.checks
+            .iter()
+            .find(|c| c.command == [run::CONVERGENCE_SPEED, 0.0, 0.0])
+            .and_then(|c| c.cot)
+    }
+}
+
+/// The first update from which every later checkpoint's CoT stays within
+/// [`run::CONVERGED_CHANGE`] of the last checkpoint's (the convergence
+/// table's 3 %, issue 18): when CoT stopped moving, judged in hindsight.
+/// None when the last checkpoint has no CoT. `points` are in update order.
+fn cot_settled_update(points: &[(u64, Option<f64>)]) -> Option<u64> {
+    let last = points.last()?.1?;
+    let within =
+        |c: Option<f64>| c.is_some_and(|c| ((c - last) / last).abs() < run::CONVERGED_CHANGE);
+    let unsettled = points.iter().rposition(|p| !within(p.1));
+    let from = unsettled.map_or(0, |i| i + 1);
+    points.get(from).map(|p| p.0)
 }
 
 /// The training log's (env steps, elapsed seconds) at each update.
@@ -322,6 +350,8 @@ pub fn walk_curve(
         points.push(p);
     }
     let first = points.iter().find(|p| p.walks());
+    let cots: Vec<(u64, Option<f64>)> = points.iter().map(|p| (p.update, p.cot())).collect();
+    let settled = cot_settled_update(&cots);
     if json {
         let rows: Vec<_> = points
             .iter()
@@ -340,6 +370,7 @@ pub fn walk_curve(
                 "episodes": episodes,
                 "checkpoints": rows,
                 "first_walking_update": first.map(|p| p.update),
+                "cot_settled_update": settled,
             })
         );
         return Ok(());
@@ -357,6 +388,22 @@ pub fn walk_curve(
             "no kept checkpoint walks under every command (the last: update {})",
             points.last().map(|p| p.update).unwrap_or(0)
         ),
+    }
+    let cot_line = cots
+        .iter()
+        .map(|(u, c)| format!("{u}: {}", fmt_opt(*c, 3)))
+        .collect::<Vec<_>>()
+        .join(", ");
+    println!(
+        "CoT at {} m/s by update: {cot_line}",
+        run::CONVERGENCE_SPEED
+    );
+    match settled {
+        Some(u) => println!(
+            "CoT within {:.0} % of the last checkpoint's from update {u} on",
+            run::CONVERGED_CHANGE * 100.0
+        ),
+        None => println!("no CoT at the last checkpoint (it covers under 0.5 m an episode)"),
     }
     Ok(())
 }
@@ -536,4 +583,31 @@ pub fn export_policy(
         out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cot_settled_update;
+
+    #[test]
+    fn cot_settles_where_it_stays_within_three_percent_of_the_last() {
+        let c = |v: &[(u64, Option<f64>)]| cot_settled_update(v);
+        // Falls to 0.50, leaves 3 % at 300 (0.52 is 4 % off), back within it.
+        let pts = [
+            (100, Some(1.0)),
+            (200, Some(0.51)),
+            (300, Some(0.52)),
+            (400, Some(0.505)),
+            (500, Some(0.50)),
+        ];
+        assert_eq!(c(&pts), Some(400));
+        // A checkpoint without a CoT (it stood) is not settled.
+        let pts = [(100, Some(0.5)), (200, None), (300, Some(0.5))];
+        assert_eq!(c(&pts), Some(300));
+        // Settled throughout; the last alone; no CoT at the end; nothing.
+        assert_eq!(c(&[(1, Some(0.5)), (2, Some(0.49))]), Some(1));
+        assert_eq!(c(&[(7, Some(0.5))]), Some(7));
+        assert_eq!(c(&[(1, Some(0.5)), (2, None)]), None);
+        assert_eq!(c(&[]), None);
+    }
 }

@@ -450,6 +450,22 @@ fn walk_curve_evaluates_every_kept_checkpoint() {
             assert_eq!(p["walks"], false, "{p}");
         }
         assert!(v["first_walking_update"].is_null(), "{out}");
+        // Each command carries its CoT (null: under 0.5 m an episode), and
+        // the curve says when CoT settled (null without one at the end).
+        assert!(
+            points
+                .iter()
+                .flat_map(|p| p["commands"].as_array().unwrap())
+                .all(|c| c
+                    .get("cot")
+                    .is_some_and(|c| c.is_null() || c.as_f64() > Some(0.0))),
+            "{out}"
+        );
+        let settled = v.get("cot_settled_update");
+        assert!(
+            settled.is_some_and(|s| s.is_null() || updates.contains(&s.as_u64().unwrap_or(0))),
+            "{out}"
+        );
     }
     // A run that kept none says how to keep them.
     let (ok, _, err) = pdwlab(&["walk-curve", "--run", d.to_str().unwrap()]);
