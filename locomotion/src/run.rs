@@ -635,6 +635,10 @@ pub const FORWARD_WALK_TRACKING: f64 = 0.10;
 /// principal condition). Not the paper's rule: the bar a laptop study's
 /// policies must clear before their CoT is compared with the paper's.
 pub const FORWARD_WALK_SYMMETRY: f64 = 0.90;
+/// The commanded speeds [m/s] at which a forward-study walker must meet
+/// those criteria, besides the forward-only protocol (issue 18's check;
+/// 2.0 m/s, the top of the command range, is evaluated but not required).
+pub const FORWARD_WALK_SPEEDS: [f64; 3] = [0.5, 1.0, 1.5];
 
 /// The stored protocol name of the convergence check's episodes: the
 /// fixed-speed protocol at [`CONVERGENCE_SPEED`] on the checkpoint of

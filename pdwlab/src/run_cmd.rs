@@ -145,11 +145,8 @@ fn omni_checks(
     Ok(rows)
 }
 
-/// The forward study's commanded speeds a walker must walk at (issue 18).
-const FORWARD_CHECK_SPEEDS: [f64; 3] = [0.5, 1.0, 1.5];
-
 /// The forward study's walking check of the run in `dir`: the fixed-speed
-/// protocol at each of [`FORWARD_CHECK_SPEEDS`] against the criteria of
+/// protocol at each of [`run::FORWARD_WALK_SPEEDS`] against the criteria of
 /// the `runs` table (survival, sagittal tracking error, gait symmetry).
 fn forward_checks(
     dir: &Path,
@@ -158,7 +155,7 @@ fn forward_checks(
     seed: u64,
 ) -> Result<Vec<CommandCheck>> {
     let mut rows = Vec::new();
-    for v in FORWARD_CHECK_SPEEDS {
+    for v in run::FORWARD_WALK_SPEEDS {
         let r = run::evaluate(
             dir,
             run::Protocol::FixedSpeed(v),

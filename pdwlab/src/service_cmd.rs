@@ -198,30 +198,40 @@ fn get_text(server: &str, path: &str) -> Result<String> {
 }
 
 /// What a study's `runs` table (as JSON) says of its policies: how many
-/// runs walk like the paper's at each commanded speed and protocol, and at
-/// all of them, per condition; and, unless every run does, that the CoT
+/// runs walk like the paper's at each commanded speed and protocol, at all
+/// of them, and under issue 18's check (every speed of
+/// [`locomotion::run::FORWARD_WALK_SPEEDS`] and the forward-only protocol,
+/// counted where the table has all four for a run), per condition; and,
+/// unless every run walks at all of them, that the CoT
 /// comparisons printed with it compare these policies, not walkers like the
 /// paper's. None for a table without the columns it reads.
 fn walker_statement(table: &serde_json::Value) -> Option<String> {
-    use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
+    use locomotion::run::{
+        FORWARD_WALK_SPEEDS, FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING,
+    };
     let [cond, seed, protocol, speed, walks] =
         columns(table, ["condition", "seed", "protocol", "speed", "walks"])?;
     // Per protocol and speed, per run (condition, seed) and per condition:
     // (key, yes, of), in the table's order.
     let mut blocks: Tally<String> = Vec::new();
     let mut runs: Tally<(String, String)> = Vec::new();
+    // Per run, its rows of issue 18's check only.
+    let mut checked: Tally<(String, String)> = Vec::new();
     for row in table["rows"].as_array()? {
         let text = |i: usize| match &row[i] {
             serde_json::Value::String(s) => s.clone(),
             v => v.to_string(),
         };
-        let label = match row[speed].as_f64() {
-            Some(v) => format!("{v} m/s"),
-            None => text(protocol),
+        let (label, in_check) = match row[speed].as_f64() {
+            Some(v) => (format!("{v} m/s"), FORWARD_WALK_SPEEDS.contains(&v)),
+            None => (text(protocol), text(protocol) == "forward-only"),
         };
         let walked = row[walks].as_str() == Some("yes");
         count(&mut blocks, label, walked);
         count(&mut runs, (text(cond), text(seed)), walked);
+        if in_check {
+            count(&mut checked, (text(cond), text(seed)), walked);
+        }
     }
     if runs.is_empty() {
         return None;
@@ -241,6 +251,23 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         runs.len(),
         listed(&conditions)
     );
+    // Issue 18's check, over the runs evaluated at all four of its rows.
+    let check_rows = FORWARD_WALK_SPEEDS.len() + 1;
+    let complete: Vec<_> = checked.iter().filter(|r| r.2 == check_rows).collect();
+    if !complete.is_empty() {
+        let mut per_condition: Tally<String> = Vec::new();
+        for r in &complete {
+            count(&mut per_condition, r.0.0.clone(), walks_everywhere(r));
+        }
+        let speeds: Vec<String> = FORWARD_WALK_SPEEDS.iter().map(|v| v.to_string()).collect();
+        out.push_str(&format!(
+            "; at {} m/s and forward-only (issue 18's check) {} of {} ({})",
+            speeds.join(", "),
+            complete.iter().filter(|r| walks_everywhere(r)).count(),
+            complete.len(),
+            listed(&per_condition)
+        ));
+    }
     if all < runs.len() {
         out.push_str(
             "\nthe CoT comparisons above compare these policies, not walkers like the paper's; \
@@ -822,6 +849,33 @@ mod tests {
         assert!(s.ends_with("at all of them 1 of 1 (Flat 1 of 1)"), "{s}");
         // Not a runs table.
         assert!(walker_statement(&json!({"columns": [], "rows": []})).is_none());
+
+        // Issue 18's check leaves 2.0 m/s out, and counts only the runs
+        // evaluated at all four of its rows.
+        let mut rows = Vec::new();
+        for (c, seed, at_2, at_1_5) in [
+            ("Flat", 1, "no", Some("yes")),
+            ("Flat", 2, "yes", Some("no")),
+            ("Full", 1, "yes", Some("yes")),
+            ("Full", 2, "yes", None),
+        ] {
+            rows.push(row(c, seed, Some(0.5), "yes"));
+            rows.push(row(c, seed, Some(1.0), "yes"));
+            if let Some(w) = at_1_5 {
+                rows.push(row(c, seed, Some(1.5), w));
+            }
+            rows.push(row(c, seed, Some(2.0), at_2));
+            rows.push(row(c, seed, None, "yes"));
+        }
+        let s = walker_statement(&json!({"columns": columns, "rows": rows})).unwrap();
+        assert!(
+            s.contains(
+                "at all of them 2 of 4 (Flat 0 of 2, Full 2 of 2); \
+                 at 0.5, 1, 1.5 m/s and forward-only (issue 18's check) 2 of 3 \
+                 (Flat 1 of 2, Full 1 of 1)"
+            ),
+            "{s}"
+        );
     }
 
     #[test]
