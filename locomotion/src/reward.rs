@@ -401,8 +401,8 @@ pub const GAIT_TERMS: [&str; 2] = ["feet_air_time", "gait_contact"];
 ///
 /// Also the gait clock of Unitree's G1 training (`unitree_rl_gym`; the
 /// `gait_clock_period` and `gait_contact_reward` scale keys, off at the
-/// paper's scale, on at the sagittal laptop scale): a phase the policy observes and a term for feet that
-/// keep to it ([`gait_contact`]).
+/// paper's scale, on at the sagittal laptop scale): a phase the policy
+/// observes and a term for feet that keep to it ([`gait_contact`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GaitShaping {
     /// Its weight w (0: off).

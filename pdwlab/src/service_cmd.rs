@@ -209,6 +209,7 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
     use locomotion::run::{
         FORWARD_WALK_SPEEDS, FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING,
     };
+    use server::results::tables::FORWARD_ONLY_LABEL;
     let [cond, seed, protocol, speed, walks] =
         columns(table, ["condition", "seed", "protocol", "speed", "walks"])?;
     // Per protocol and speed, per run (condition, seed) and per condition:
@@ -224,25 +225,24 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         };
         let (label, in_check) = match row[speed].as_f64() {
             Some(v) => (format!("{v} m/s"), FORWARD_WALK_SPEEDS.contains(&v)),
-            None => (text(protocol), text(protocol) == "forward-only"),
+            None => {
+                let p = text(protocol);
+                let in_check = p == FORWARD_ONLY_LABEL;
+                (p, in_check)
+            }
         };
         let walked = row[walks].as_str() == Some("yes");
+        let run = (text(cond), text(seed));
         count(&mut blocks, label, walked);
-        count(&mut runs, (text(cond), text(seed)), walked);
         if in_check {
-            count(&mut checked, (text(cond), text(seed)), walked);
+            count(&mut checked, run.clone(), walked);
         }
+        count(&mut runs, run, walked);
     }
     if runs.is_empty() {
         return None;
     }
-    // A run walks at all of them when it walks in each of its rows.
-    let walks_everywhere = |(_, yes, of): &(_, usize, usize)| yes == of;
-    let mut conditions: Tally<String> = Vec::new();
-    for r in &runs {
-        count(&mut conditions, r.0.0.clone(), walks_everywhere(r));
-    }
-    let all = runs.iter().filter(|r| walks_everywhere(r)).count();
+    let (all, conditions) = walking_everywhere(&runs);
     let mut out = format!(
         "runs that walk like the paper's policies (survival ≥ {FORWARD_WALK_SURVIVAL}, \
          tracking error < {FORWARD_WALK_TRACKING} m/s, gait symmetry ≥ {FORWARD_WALK_SYMMETRY}): {}; \
@@ -253,18 +253,14 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
     );
     // Issue 18's check, over the runs evaluated at all four of its rows.
     let check_rows = FORWARD_WALK_SPEEDS.len() + 1;
-    let complete: Vec<_> = checked.iter().filter(|r| r.2 == check_rows).collect();
-    if !complete.is_empty() {
-        let mut per_condition: Tally<String> = Vec::new();
-        for r in &complete {
-            count(&mut per_condition, r.0.0.clone(), walks_everywhere(r));
-        }
+    checked.retain(|r| r.2 == check_rows);
+    if !checked.is_empty() {
+        let (walking, per_condition) = walking_everywhere(&checked);
         let speeds: Vec<String> = FORWARD_WALK_SPEEDS.iter().map(|v| v.to_string()).collect();
         out.push_str(&format!(
-            "; at {} m/s and forward-only (issue 18's check) {} of {} ({})",
+            "; at {} m/s and forward-only (issue 18's check) {walking} of {} ({})",
             speeds.join(", "),
-            complete.iter().filter(|r| walks_everywhere(r)).count(),
-            complete.len(),
+            checked.len(),
             listed(&per_condition)
         ));
     }
@@ -275,6 +271,17 @@ fn walker_statement(table: &serde_json::Value) -> Option<String> {
         );
     }
     Some(out)
+}
+
+/// Of runs tallied row by row ((condition, seed), walking rows, rows), how
+/// many walk in every one of their rows, and that count per condition.
+fn walking_everywhere(runs: &Tally<(String, String)>) -> (usize, Tally<String>) {
+    let mut conditions: Tally<String> = Vec::new();
+    for ((condition, _), yes, of) in runs {
+        count(&mut conditions, condition.clone(), yes == of);
+    }
+    let all = conditions.iter().map(|c| c.1).sum();
+    (all, conditions)
 }
 
 /// A sentence about a study read from one of its tables (as JSON).

@@ -22,6 +22,7 @@ use crate::results::tables::joints::{joint_phase, work_share};
 use crate::results::tables::omni::{
     factorial, omni_direction, omni_forward, push_recovery, sim2real,
 };
+pub use crate::results::tables::runs::FORWARD_ONLY_LABEL;
 use crate::results::tables::runs::{convergence, runs};
 use crate::results::tables::tilt::{permanent_tilt, tilt_sweep};
 use crate::results::{Inputs, Reads};

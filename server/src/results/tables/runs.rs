@@ -12,6 +12,10 @@ use locomotion::run::{CONVERGED_CHANGE, CONVERGENCE_PROTOCOL, CONVERGENCE_SPEED}
 use locomotion::run::{FORWARD_WALK_SURVIVAL, FORWARD_WALK_SYMMETRY, FORWARD_WALK_TRACKING};
 use std::collections::BTreeMap;
 
+/// The `protocol` cell of the forward-only protocol's rows (`pdwlab up`
+/// reads it back to count the runs that walk under issue 18's check).
+pub const FORWARD_ONLY_LABEL: &str = "forward-only";
+
 /// One run's episodes of one protocol at one commanded speed.
 #[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Block {
@@ -56,7 +60,7 @@ pub(crate) fn runs(study: &str, labels: &[(String, String)], episodes: &[StudyEp
             };
             let (protocol, speed) = match block {
                 Block::Fixed(mm) => ("fixed speed", Cell::Number(*mm as f64 / 1000.0)),
-                Block::Phase => ("forward-only", Cell::Missing),
+                Block::Phase => (FORWARD_ONLY_LABEL, Cell::Missing),
             };
             rows.push(vec![
                 Cell::Text(label.clone()),
